@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue as queue_mod
+import signal
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -14,18 +15,40 @@ from .engine import TrainResult, train
 __all__ = ["run_trials", "pool_map"]
 
 
-def _worker(index: int, cfg: RunConfig, theta0, frozen, progress_q) -> tuple[int, TrainResult]:
-    return index, train(cfg, theta0=theta0, frozen=frozen, progress=lambda n: progress_q.put(n))
+def _worker(index: int, cfg: RunConfig, theta0, frozen, progress: Callable[[int], None]) -> tuple[int, TrainResult]:
+    return index, train(cfg, theta0=theta0, frozen=frozen, progress=progress)
+
+
+_progress_q: mp.Queue | None = None
+
+
+def _start_worker(progress_q: mp.Queue) -> None:
+    """Ctrl-C is the parent's to handle (it stops the pool); a worker that saw it too would die mid-write
+    and print a traceback of its own."""
+    global _progress_q
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _progress_q = progress_q
+
+
+def _report(n: int) -> None:
+    _progress_q.put(n)
+
+
+def _call(worker: Callable, args: tuple):
+    return worker(*args, _report)
 
 
 def pool_map(worker: Callable, argsets: Sequence[tuple], *, procs: int, progress: Callable[[int], None],
              on_result: Callable[[object], None]) -> None:
-    """Run worker(*args, progress_queue) for each argset in ``procs`` spawned processes; their progress
-    reports reach ``progress`` and each result reaches ``on_result`` in the parent as it finishes."""
+    """Run worker(*args, report) for each argset in ``procs`` spawned processes; what they ``report(n)``
+    reaches ``progress`` and each result reaches ``on_result`` in the parent as it finishes.
+
+    On Ctrl-C the workers are terminated and KeyboardInterrupt reaches the caller; results already
+    passed to ``on_result`` are all that survive, so workers should write their own files atomically."""
     ctx = mp.get_context("spawn")
-    with ctx.Manager() as manager, ctx.Pool(max(1, min(procs, len(argsets)))) as pool:
-        progress_q = manager.Queue()
-        pending = [pool.apply_async(worker, (*args, progress_q)) for args in argsets]
+    progress_q = ctx.Queue()
+    with ctx.Pool(max(1, min(procs, len(argsets))), initializer=_start_worker, initargs=(progress_q,)) as pool:
+        pending = [pool.apply_async(_call, (worker, args)) for args in argsets]
         while pending:
             try:
                 progress(progress_q.get(timeout=0.2))
@@ -34,8 +57,11 @@ def pool_map(worker: Callable, argsets: Sequence[tuple], *, procs: int, progress
             for job in [j for j in pending if j.ready()]:
                 pending.remove(job)
                 on_result(job.get())
-        while not progress_q.empty():
-            progress(progress_q.get())
+        while True:
+            try:
+                progress(progress_q.get(timeout=0.05))
+            except queue_mod.Empty:
+                break
 
 
 def run_trials(

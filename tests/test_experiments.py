@@ -206,17 +206,29 @@ def test_srmr_experiment_runs_over_processes_resumes_and_reports(tmp_path):
     assert p.returncode == 2 and "trials 0" in p.stderr
 
 
-def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path):
+def _sigint_default() -> None:
+    """A child started from a shell without job control would otherwise inherit SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize("procs", [1, 2])
+def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path, procs):
     out = tmp_path / "st"
     p = subprocess.Popen([sys.executable, "-m", "tools.cli", "experiment", "stuck-table", "--scale", "quick",
-                          "--trials", "1", "--procs", "1", "--quiet", "--out", str(out)],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (out / "sessions.json").exists() and time.monotonic() < deadline and p.poll() is None:
-        time.sleep(0.1)
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 130 and "interrupted" in err
+                          "--trials", "1", "--procs", str(procs), "--quiet", "--out", str(out)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_sigint_default)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "sessions.json").exists() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.1)
+        time.sleep(1.0)  # let the pool's workers start
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 130 and "interrupted" in err and "the same command resumes" in err
+    assert "Traceback" not in err, err  # neither the parent nor a worker dies noisily
     session = json.loads((out / "sessions.json").read_text())[-1]
     assert session["running"] is False and session["trials_run"] < 18
     assert not list(out.rglob(".*.tmp"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from srmr_actors.experiments.base import SCALES
@@ -32,14 +33,21 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
         bar = tqdm(total=plan.pending_episodes, unit="ep", unit_scale=True, desc=name, disable=quiet,
                    smoothing=0.02)
         start = time.perf_counter()
+        kept = [len(plan.done)]
 
         def finished(record) -> None:
+            kept[0] += 1
             if not quiet:
                 bar.write(f"{record.condition} trial {record.index}: stuck {record.n_stuck}/{record.test_runs}, "
                           f"displacement {record.displacement_mean:.2f}, {record.wall_time_s:.0f} s")
 
         try:
             run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished)
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"{kept[0]} trials are finished and kept in {plan.out}/; the same command resumes",
+                  file=sys.stderr)
+            raise
         finally:
             bar.close()
         if not quiet:

@@ -201,8 +201,8 @@ def _on_actors(trial: Trial) -> bool:
     return trial.condition.tags.get("engine") == "actors"
 
 
-def _worker(trial: Trial, out: str, progress_q) -> TrialRecord:
-    return run_trial(trial, out, progress=lambda n: progress_q.put(n))
+def _worker(trial: Trial, out: str, progress: Callable[[int], None]) -> TrialRecord:
+    return run_trial(trial, out, progress=progress)
 
 
 def _describe(plan: Plan) -> dict:
