@@ -48,8 +48,8 @@ def _stop_on_sigterm(loop: asyncio.AbstractEventLoop, task: asyncio.Task) -> Non
 def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[float] | None = None) -> None:
     """Process entry: run the world service, write metrics.csv and world.json (also when stopped)."""
     _quiet_interrupts()
-    from .world_service import serve_world
     from .files import write_csv, write_json
+    from .world_service import serve_world
 
     cfg = RunConfig.from_dict(json.loads(cfg_json))
     opts = ActorOptions(**json.loads(opts_json))

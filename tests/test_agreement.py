@@ -3,8 +3,15 @@
 import numpy as np
 import pytest
 
-from srmr_actors.agreement import (ALGORITHMS, EXACT, PUSH_SUM, agree_sync, algorithm_code, mixing_matrix,
-                                   neighbor_csr)
+from srmr_actors.agreement import (
+    ALGORITHMS,
+    EXACT,
+    PUSH_SUM,
+    agree_sync,
+    algorithm_code,
+    mixing_matrix,
+    neighbor_csr,
+)
 from world import shape_from_ascii
 
 RECT = np.array([(x, y) for y in range(3) for x in range(5)], dtype=np.int64)

@@ -31,6 +31,7 @@ from srmr_actors.experiments.prespecified import gait_visits, prespecified_polic
 from srmr_actors.experiments.runner import downsample
 from srmr_actors.experiments.scaffolding import GROWTH, growth_spec
 from srmr_actors.policy import load_policy
+from srmr_actors.provenance import code_version
 from world.gait import preference_order
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -104,6 +105,22 @@ def test_a_resumed_experiment_runs_only_the_trials_not_finished(tmp_path):
     more = plan_experiment("aspect-ratio", out=tmp_path, scale="tiny", trials=3)
     assert {t.index for t in more.pending} == {2} and len(more.pending) == 10
     assert len(json.loads((tmp_path / "sessions.json").read_text())) == 2
+
+
+def test_a_record_names_the_code_that_ran_it_and_older_records_without_it_still_count(tmp_path):
+    run_experiment(plan_experiment("aspect-ratio", out=tmp_path, scale="tiny"), procs=1)
+    path = tmp_path / "5x3" / "trial-000.json"
+    data = json.loads(path.read_text())
+    assert data["code"] == code_version() and data["code"].startswith("srmr ")
+    assert json.loads((tmp_path / "experiment.json").read_text())["code"] == code_version()
+    del data["code"]  # as the records written before the field existed
+    path.write_text(json.dumps(data))
+    plan = plan_experiment("aspect-ratio", out=tmp_path, scale="tiny")
+    assert plan.pending == [] and plan.done[("5x3", 0)].code == ""
+    del data["n_stuck"]  # a field every record must have
+    path.write_text(json.dumps(data))
+    assert ("5x3", 0) in {(t.condition.key, t.index) for t in plan_experiment("aspect-ratio", out=tmp_path,
+                                                                              scale="tiny").pending}
 
 
 def test_trials_of_another_setup_in_the_directory_are_refused_not_overwritten(tmp_path):

@@ -8,7 +8,6 @@ import pytest
 
 from world import Lattice, Shape, rectangle, shape_from_ascii, shape_from_spec
 
-
 # ------------------------------------------------------------------------------------ rectangles
 
 

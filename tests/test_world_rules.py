@@ -13,7 +13,16 @@ from collections import deque
 import numpy as np
 import pytest
 
-from world import ACTIONS, Lattice, shape_from_ascii, global_reward, is_stuck, local_rewards, reference_action, rollout
+from world import (
+    ACTIONS,
+    Lattice,
+    global_reward,
+    is_stuck,
+    local_rewards,
+    reference_action,
+    rollout,
+    shape_from_ascii,
+)
 
 DIR = {
     "NOP": (0, 0), "N": (0, 1), "NE": (1, 1), "E": (1, 0), "SE": (1, -1),

@@ -16,6 +16,7 @@ from srmr_actors.config import RunConfig
 from srmr_actors.convergence import Convergence, convergence, second_eigenvalue_modulus
 from srmr_actors.launcher import agreement_history, run_actors
 from srmr_actors.options import ActorOptions
+from srmr_actors.provenance import code_version
 from srmr_actors.transport.config import free_port
 
 from .flags import add_actor_flags, add_flags, config_from_args, options_from_args
@@ -148,7 +149,8 @@ def agree(cfg: RunConfig, opts: ActorOptions, out: Path, *, init: str, eps: floa
     _print(rows)
     write_csv(out / "summary.csv", {k: [getattr(r, k) for r in rows] for k in AgreeRow.__dataclass_fields__})
     write_json(out / "config.json", {"config": cfg.to_dict(), "options": opts.to_dict(), "init": init,
-                                     "initial_values": values.tolist(), "exact_mean": float(values.mean())})
+                                     "initial_values": values.tolist(), "exact_mean": float(values.mean()),
+                                     "code": code_version()})
     _plot(out / "convergence.png", convs, f"agreement on {cfg.final_shape.name}, {cfg.mode}, init {init}, "
                                           f"seed {cfg.seed}")
     if sweep is not None:

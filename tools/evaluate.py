@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from world import shape_from_spec
-from world.render import gif_bytes
-
 from srmr_actors.config import RunConfig
 from srmr_actors.evaluate import evaluate_gait, evaluate_policy
 from srmr_actors.policy import load_policy
+from world import shape_from_spec
+from world.render import gif_bytes
 
 from .results import write_atomic
 

@@ -1,10 +1,10 @@
 """The physics of the lattice robot: pure and deterministic, no I/O, no clocks (DESIGN §2)."""
 
 from .actions import ACTIONS, N_ACTIONS, NOP
+from .episode import global_reward, is_stuck, local_rewards, rollout, turn_order
+from .gait import reference_action
 from .lattice import Lattice
 from .shapes import Shape, rectangle, shape_from_ascii, shape_from_spec
-from .episode import global_reward, local_rewards, is_stuck, rollout, turn_order
-from .gait import reference_action
 
 __all__ = [
     "ACTIONS", "N_ACTIONS", "NOP", "Lattice", "Shape", "rectangle", "shape_from_ascii", "shape_from_spec",

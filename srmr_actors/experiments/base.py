@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -159,6 +159,8 @@ class TrialRecord:
     wall_time_s: float
     finished: str
     """UTC time the trial finished (ISO 8601)."""
+    code: str = ""
+    """The code that ran it (``code_version()``); empty in records written before it was kept."""
 
     @property
     def seed(self) -> int:
@@ -174,10 +176,11 @@ class TrialRecord:
     @classmethod
     def from_dict(cls, data: Mapping) -> TrialRecord:
         names = set(cls.__dataclass_fields__)
-        missing = names - set(data)
+        required = {f.name for f in fields(cls) if f.default is MISSING}  # fields with defaults came later
+        missing = required - set(data)
         if missing:
             raise ValueError(f"trial record lacks {sorted(missing)}")
-        return cls(**{k: data[k] for k in names})
+        return cls(**{k: data[k] for k in names if k in data})
 
 
 #: finished records per condition key, in trial order

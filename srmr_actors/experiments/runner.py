@@ -32,6 +32,7 @@ from ..evaluate import evaluate_policy
 from ..files import write_atomic, write_csv, write_json
 from ..launcher import learn_over_zenoh
 from ..policy import save_policy
+from ..provenance import code_version
 from ..trials import pool_map
 from .base import (
     RECORD_VERSION,
@@ -189,7 +190,8 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
         displacement=[float(d) for d in test.displacement], displacement_mean=test.mean,
         last_1000_mean=float(result.rewards[-min(1000, len(result.rewards)):].mean()),
         curve_episode=[int(e) for e in episodes], curve_reward=[float(r) for r in rewards],
-        wall_time_s=time.perf_counter() - start, finished=datetime.now(UTC).isoformat(timespec="seconds"))
+        wall_time_s=time.perf_counter() - start, finished=datetime.now(UTC).isoformat(timespec="seconds"),
+        code=code_version())
     path = _record_path(Path(out), trial)
     save_policy(path.with_suffix(".npz"), result.theta, cfg)
     write_json(path, record.to_dict())
@@ -208,6 +210,7 @@ def _worker(trial: Trial, out: str, progress: Callable[[int], None]) -> TrialRec
 def _describe(plan: Plan) -> dict:
     return {"experiment": plan.experiment.name, "title": plan.experiment.title, "scale": asdict(plan.scale),
             "trials": plan.trials_per_condition, "base": plan.base.to_dict(), "command": plan.command(),
+            "code": code_version(),
             "conditions": [{"key": c.key, "label": c.label, "config": c.config.to_dict(),
                             "prespec": asdict(c.prespec) if c.prespec else None, "tags": dict(c.tags)}
                            for c in plan.conditions]}
