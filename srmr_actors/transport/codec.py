@@ -185,22 +185,19 @@ class Header:
 
 
 @dataclass(frozen=True)
-class Message:
-    """A decoded, validated message: header fields and body."""
+class Message(Header):
+    """A decoded, validated message: the header's fields, then its body."""
 
-    run: str
-    ep: int
-    t: int
-    src: int
-    seq: int
-    stamp: int
     body: dict[str, Any]
     """Body fields; arrays are read-only numpy arrays."""
 
+    def __post_init__(self) -> None:
+        """Nothing to check: :func:`decode` has applied the receiver's rules, which are stricter."""
+
     @property
     def header(self) -> Header:
-        """The header, e.g. to re-encode the message under another run id on replay."""
-        return Header(self.run, self.ep, self.t, self.src, self.seq, self.stamp)
+        """The header alone, e.g. to re-encode the message under another run id on replay."""
+        return Header(**{name: getattr(self, name) for name in HEADER_FIELDS[1:]})
 
 
 def _wire_value(name: str, value: Any) -> Any:
@@ -223,15 +220,9 @@ def _wire_value(name: str, value: Any) -> Any:
 
 def encode(header: Header, body: Mapping[str, Any]) -> bytes:
     """Serialize one message; numpy scalars become Python numbers, arrays become little-endian bin."""
-    doc: dict[str, Any] = {
-        "v": SCHEMA_VERSION,
-        "run": header.run,
-        "ep": header.ep,
-        "t": header.t,
-        "src": header.src,
-        "seq": header.seq,
-        "stamp": header.stamp,
-    }
+    doc: dict[str, Any] = {"v": SCHEMA_VERSION}
+    for name in HEADER_FIELDS[1:]:
+        doc[name] = getattr(header, name)
     for name, value in body.items():
         if not isinstance(name, str) or name in HEADER_FIELDS:
             raise ValueError(
