@@ -70,6 +70,19 @@ _ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "m
 _RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01)
 
 
+def _actor_job(sub: argparse._SubParsersAction, name: str, help: str,
+               actor_flags: tuple[str, ...] | None = None) -> argparse.ArgumentParser:
+    """A subcommand of the actor engine: the run's learning flags (same defaults for run, world and
+    modules, so that separately started processes agree) and the named ActorOptions flags (default: all)."""
+    p = sub.add_parser(name, help=help)
+    add_flags(p, _ACTOR_RUN, **_RUN_DEFAULTS)
+    if actor_flags is None:
+        add_actor_flags(p)
+    else:
+        add_actor_flags(p, actor_flags)
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="srmr", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -85,23 +98,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_learn)
 
-    p = sub.add_parser("run", help="the main job: world service and module processes over Zenoh")
-    add_flags(p, _ACTOR_RUN, **_RUN_DEFAULTS)
-    add_actor_flags(p)
+    p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh")
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_run)
 
-    p = sub.add_parser("world", help="the world service alone (module processes started with srmr modules)")
-    add_flags(p, _ACTOR_RUN, **_RUN_DEFAULTS)
-    add_actor_flags(p, ("run", "endpoint", "turn_deadline", "barrier_deadline", "startup_timeout", "on_death"))
+    p = _actor_job(sub, "world", "the world service alone (module processes started with srmr modules)",
+                   ("run", "endpoint", "turn_deadline", "barrier_deadline", "startup_timeout", "on_death"))
     p.add_argument("--out", default="results/world", help="results directory (default: results/world)")
     p.set_defaults(func=_world)
 
-    p = sub.add_parser("modules", help="host some module actors, connecting to a world service")
-    add_flags(p, _ACTOR_RUN, **_RUN_DEFAULTS)
-    add_actor_flags(p, ("run", "endpoint", "round_deadline", "startup_timeout", "delay", "loss", "per_link"))
+    p = _actor_job(sub, "modules", "host some module actors, connecting to a world service",
+                   ("run", "endpoint", "round_deadline", "startup_timeout", "delay", "loss", "per_link"))
     p.add_argument("--ids", required=True, help="module ids to host, e.g. 0-7 or 0,2,4")
     p.add_argument("--out", default="results/world", help="where the policies go (parts/; default: results/world)")
     p.set_defaults(func=_modules)
