@@ -82,12 +82,18 @@ def mixing_weights(alg, deg_i, nbr_degs, partner, w) -> float:
 
 @njit(cache=True)
 def mix(X, self_row, nbr_rows, w_self, w, out) -> None:
-    """out = w_self * X[self_row] + sum_j w[j] * X[nbr_rows[j]], summed in that order."""
+    """out = w_self * X[self_row] + sum_j w[j] * X[nbr_rows[j]], summed in that order.
+
+    Row by row, so that the inner loop runs along contiguous memory; every element still sums its
+    terms in the fixed order (own value, then neighbours by ascending id)."""
+    own = X[self_row]
     for m in range(X.shape[1]):
-        acc = w_self * X[self_row, m]
-        for j in range(nbr_rows.shape[0]):
-            acc += w[j] * X[nbr_rows[j], m]
-        out[m] = acc
+        out[m] = w_self * own[m]
+    for j in range(nbr_rows.shape[0]):
+        wj = w[j]
+        row = X[nbr_rows[j]]
+        for m in range(X.shape[1]):
+            out[m] += wj * row[m]
 
 
 @njit(cache=True)

@@ -2,6 +2,10 @@
 
 One numba kernel runs a block of episodes; Python draws the random numbers for the block from
 the run's streams (the same numbers the actors draw one by one) and handles growth stages.
+
+numba's on-disk cache keys these kernels on this file only, yet they hold the kernels of
+``world.kernels``, ``gaps`` and ``agreement`` compiled in: after editing those, touch this file (or
+delete ``__pycache__``) or the old machine code keeps running.
 """
 
 from __future__ import annotations
