@@ -129,6 +129,20 @@ def test_trials_of_another_setup_in_the_directory_are_refused_not_overwritten(tm
         plan_experiment("aspect-ratio", out=tmp_path, scale="tiny", alpha=0.05)
 
 
+def test_the_report_tells_a_killed_session_from_one_still_running(tmp_path):
+    plan = plan_experiment("aspect-ratio", out=tmp_path, scale="tiny")
+    run_experiment(plan, procs=1)
+    sessions = json.loads((tmp_path / "sessions.json").read_text())
+    killed = dict(sessions[0], running=True)  # a kill leaves its session marked running
+    (tmp_path / "sessions.json").write_text(json.dumps([killed, *sessions]))
+    write_report(plan)
+    text = (tmp_path / "report.md").read_text()
+    assert "2 recorded session(s) (1 ended by a kill" in text and "still running" not in text
+    (tmp_path / "sessions.json").write_text(json.dumps([killed]))
+    write_report(plan)
+    assert "(the last is still running)" in (tmp_path / "report.md").read_text()
+
+
 def test_learning_and_test_seeds_are_fixed_per_trial_and_never_meet():
     plan = plan_experiment("stuck-table", out="/nonexistent", scale="quick", trials=4, seed=3)
     learn = {t.config.seed for t in plan.trials}
@@ -228,8 +242,8 @@ def _sigint_default() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-@pytest.mark.parametrize("procs", [1, 2])
-def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path, procs):
+@pytest.mark.parametrize(("procs", "sig"), [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)])
+def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path, procs, sig):
     out = tmp_path / "st"
     p = subprocess.Popen([sys.executable, "-m", "tools.cli", "experiment", "stuck-table", "--scale", "quick",
                           "--trials", "1", "--procs", str(procs), "--quiet", "--out", str(out)],
@@ -240,7 +254,7 @@ def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_pat
         while not (out / "sessions.json").exists() and time.monotonic() < deadline and p.poll() is None:
             time.sleep(0.1)
         time.sleep(1.0)  # let the pool's workers start
-        p.send_signal(signal.SIGINT)
+        p.send_signal(sig)
         _, err = p.communicate(timeout=60)
     finally:
         p.kill()

@@ -340,7 +340,13 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
     cores = sessions[-1].get("cpu_count") if sessions else os.cpu_count()
     cpu = sessions[-1].get("processor", "") if sessions else _processor()
     procs = ", ".join(str(p) for p in sorted({x.get("procs") for x in sessions})) or "?"
-    running = " (one is still running)" if any(x.get("running") for x in sessions) else ""
+    notes = []
+    killed = sum(bool(x.get("running")) for x in sessions[:-1])  # a later session started: these were killed
+    if killed:
+        notes.append(f"{killed} ended by a kill, timed to the last trial it finished")
+    if sessions and sessions[-1].get("running"):
+        notes.append("the last is still running")
+    running = f" ({'; '.join(notes)})" if notes else ""
     recorded = (f"{_hms(wall)} over {len(sessions)} recorded session(s){running}, {procs} processes" if sessions
                 else "no session recorded (one is under way, or ran with an older runner)")
     return (f"Wall time on this machine ({cores} cores, {cpu or 'unknown processor'}): {recorded}; the finished "
