@@ -229,6 +229,13 @@ async def test_liveliness_history_and_release(world: Bus, module: Bus) -> None:
     await _until(watch, key, False, timeout=5)
 
 
+async def test_wait_alive_sees_a_token_and_gives_up_without_one(world: Bus, module: Bus) -> None:
+    key = keys.alive_module(RUN, 4)
+    assert await world.wait_alive(key, timeout=0.3) is False
+    with module.token(key):
+        assert await world.wait_alive(key, timeout=5) is True
+
+
 async def test_exit_closes_everything_even_on_error(port: int) -> None:
     bus = Bus(zenoh_config(listen=[_endpoint(port)]))
     with pytest.raises(KeyError):

@@ -66,7 +66,9 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
                 pump: asyncio.Task | None = None
                 try:
                     if wait_for_world is not None:
-                        await _see_world(bus, run, wait_for_world)
+                        if not await bus.wait_alive(keys.alive_world(run), wait_for_world):
+                            raise TimeoutError(f"recorder: no world service of run {run!r} seen within "
+                                               f"{wait_for_world}s")
                     on_ready()
                     ended = asyncio.Event()
                     pump = asyncio.create_task(_pump(inbox, writer, keys.world_ctl(run) if until_world_stops else "",
@@ -82,18 +84,6 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
         finally:
             summary = writer.close(dropped=inbox.overflows if inbox else 0, stop_reason=reason)
     return summary
-
-
-async def _see_world(bus: Bus, run: str, timeout: float) -> None:
-    watch = bus.watch_liveliness(keys.alive_world(run))
-    try:
-        async with asyncio.timeout(timeout):
-            while not (await watch.get(timeout)).alive:
-                pass
-    except TimeoutError:
-        raise TimeoutError(f"recorder: no world service of run {run!r} seen within {timeout}s") from None
-    finally:
-        watch.close()
 
 
 async def _pump(inbox: Inbox[Received], writer: TraceWriter, ctl_key: str, ended: asyncio.Event) -> None:

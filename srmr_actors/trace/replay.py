@@ -102,18 +102,6 @@ async def _wait_until(target_ns: int) -> None:
         pass
 
 
-async def _wait_for_token(bus: Bus, key_expr: str, timeout: float) -> None:
-    watch = bus.watch_liveliness(key_expr)
-    try:
-        async with asyncio.timeout(timeout):
-            while not (await watch.get(timeout)).alive:
-                pass
-    except TimeoutError:
-        raise TimeoutError(f"replay: no liveliness token on {key_expr!r} within {timeout}s") from None
-    finally:
-        watch.close()
-
-
 async def replay(messages: list[Planned], endpoint: str, *, connect: bool = False, rate: float = 1.0,
                  loop: bool = False, wait_for: str | None = None, wait_timeout: float = 30.0,
                  delay: float = 0.0, stop: Callable[[], bool] = lambda: False) -> ReplayReport:
@@ -133,7 +121,8 @@ async def replay(messages: list[Planned], endpoint: str, *, connect: bool = Fals
     loops = 0
     async with Bus(config) as bus:
         if wait_for:
-            await _wait_for_token(bus, wait_for, wait_timeout)
+            if not await bus.wait_alive(wait_for, wait_timeout):
+                raise TimeoutError(f"replay: no liveliness token on {wait_for!r} within {wait_timeout}s")
         await asyncio.sleep(delay)
         while True:
             start = time.perf_counter_ns()

@@ -354,3 +354,16 @@ class Bus:
         inbox: Inbox[Presence] = Inbox(key_expr, maxsize, loop, declare, self._entities.discard)
         self._entities.add(inbox)
         return inbox
+
+    async def wait_alive(self, key_expr: str, timeout: float) -> bool:
+        """Whether a liveliness token on ``key_expr`` is (or becomes) alive within ``timeout`` seconds."""
+        watch = self.watch_liveliness(key_expr)
+        try:
+            async with asyncio.timeout(timeout):
+                while not (await watch.get(timeout)).alive:
+                    pass
+            return True
+        except TimeoutError:
+            return False
+        finally:
+            watch.close()
