@@ -16,11 +16,10 @@ from srmr_actors.config import RunConfig
 from srmr_actors.convergence import Convergence, convergence, second_eigenvalue_modulus
 from srmr_actors.launcher import agreement_history, run_actors
 from srmr_actors.options import ActorOptions
-from srmr_actors.provenance import code_version
 from srmr_actors.transport.config import free_port
 
 from .flags import add_actor_flags, add_flags, config_from_args, options_from_args
-from .results import write_atomic, write_csv, write_json
+from .results import write_atomic, write_config, write_csv
 
 __all__ = ["register", "agree_once", "initial_values", "AgreeRow", "SWEEPS"]
 
@@ -148,9 +147,8 @@ def agree(cfg: RunConfig, opts: ActorOptions, out: Path, *, init: str, eps: floa
             convs[label] = conv
     _print(rows)
     write_csv(out / "summary.csv", {k: [getattr(r, k) for r in rows] for k in AgreeRow.__dataclass_fields__})
-    write_json(out / "config.json", {"config": cfg.to_dict(), "options": opts.to_dict(), "init": init,
-                                     "initial_values": values.tolist(), "exact_mean": float(values.mean()),
-                                     "code": code_version()})
+    write_config(out, cfg, options=opts.to_dict(), init=init, initial_values=values.tolist(),
+                 exact_mean=float(values.mean()))
     _plot(out / "convergence.png", convs, f"agreement on {cfg.final_shape.name}, {cfg.mode}, init {init}, "
                                           f"seed {cfg.seed}")
     if sweep is not None:

@@ -43,14 +43,12 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
                           f"displacement {record.displacement_mean:.2f}, {record.wall_time_s:.0f} s")
 
         try:
-            run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished)
+            with bar:
+                run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished)
         except KeyboardInterrupt:
-            bar.close()
             print(f"{kept[0]} trials are finished and kept in {plan.out}/; the same command resumes",
                   file=sys.stderr)
             raise
-        finally:
-            bar.close()
         if not quiet:
             print(f"ran {len(pending)} trials in {time.perf_counter() - start:.0f} s")
     write_report(plan)

@@ -12,10 +12,9 @@ from srmr_actors.config import RunConfig
 from srmr_actors.engine import TrainResult
 from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.policy import load_policy, save_policy
-from srmr_actors.provenance import code_version
 from srmr_actors.trials import run_trials
 
-from .results import plot_curves, write_csv, write_json
+from .results import plot_curves, write_config, write_csv, write_json
 
 __all__ = ["learn", "write_result"]
 
@@ -23,8 +22,7 @@ __all__ = ["learn", "write_result"]
 def write_result(out: Path, result: TrainResult) -> None:
     """One trial's directory: config.json, metrics.csv, policy.npz."""
     cfg = result.config
-    write_json(out / "config.json", {"config": cfg.to_dict(), "seed": cfg.seed, "engine": "in-process",
-                                     "code": code_version()})
+    write_config(out, cfg, seed=cfg.seed, engine="in-process")
     write_csv(out / "metrics.csv", {
         "episode": np.arange(1, len(result.rewards) + 1),
         "reward": result.rewards,
@@ -55,8 +53,7 @@ def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None
     bar.close()
     rewards = np.array([r.rewards for r in results])
     if trials > 1:
-        write_json(out / "config.json", {"config": cfg.to_dict(), "seeds": [c.seed for c in cfgs],
-                                         "trials": trials, "engine": "in-process", "code": code_version()})
+        write_config(out, cfg, seeds=[c.seed for c in cfgs], trials=trials, engine="in-process")
         write_csv(out / "metrics.csv", {
             "episode": np.arange(1, cfg.episodes + 1),
             "reward": rewards.mean(axis=0),

@@ -8,9 +8,16 @@ from pathlib import Path
 
 import numpy as np
 
+from srmr_actors.config import RunConfig
 from srmr_actors.files import write_atomic, write_csv, write_json
+from srmr_actors.provenance import code_version
 
-__all__ = ["write_atomic", "write_json", "write_csv", "plot_curves", "smooth"]
+__all__ = ["write_atomic", "write_json", "write_csv", "write_config", "plot_curves", "smooth"]
+
+
+def write_config(out: Path, cfg: RunConfig, **fields: object) -> None:
+    """A results directory's config.json: the run config, what else produced it, and the code that ran."""
+    write_json(out / "config.json", {"config": cfg.to_dict(), **fields, "code": code_version()})
 
 
 def smooth(y: np.ndarray, window: int) -> np.ndarray:

@@ -12,9 +12,8 @@ from srmr_actors.config import RunConfig
 from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.launcher import run_actors
 from srmr_actors.options import ActorOptions
-from srmr_actors.provenance import code_version
 
-from .results import plot_curves, write_json
+from .results import plot_curves, write_config
 
 __all__ = ["run", "check_actor_config"]
 
@@ -39,8 +38,7 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
     """
     check_actor_config(cfg)
     out = Path(out)
-    write_json(out / "config.json", {"config": cfg.to_dict(), "options": opts.to_dict(), "seed": cfg.seed,
-                                     "engine": "actors", "code": code_version()})
+    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
                f"({opts.procs} procs)", disable=quiet)
 
