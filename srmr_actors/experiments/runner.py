@@ -182,11 +182,8 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
         result = train(cfg, theta0=theta0, frozen=frozen, progress=progress)
     test = evaluate_policy(result.theta, cfg, runs=trial.test_runs, steps=cfg.steps, seed=trial.test_seed)
     episodes, rewards = downsample(result.rewards, trial.curve_points)
-    ident = trial.identity()
     record = TrialRecord(
-        version=RECORD_VERSION, experiment=trial.experiment, condition=trial.condition.key, index=trial.index,
-        config=cfg.to_dict(), prespec=ident["prespec"], test_seed=trial.test_seed, test_runs=trial.test_runs,
-        curve_points=trial.curve_points, n_stuck=test.n_stuck, stuck=[bool(s) for s in test.stuck],
+        **trial.identity(), n_stuck=test.n_stuck, stuck=[bool(s) for s in test.stuck],
         displacement=[float(d) for d in test.displacement], displacement_mean=test.mean,
         last_1000_mean=float(result.rewards[-min(1000, len(result.rewards)):].mean()),
         curve_episode=[int(e) for e in episodes], curve_reward=[float(r) for r in rewards],
