@@ -180,6 +180,7 @@ def warm_up(cfg: RunConfig) -> None:
     for mask in (_MASKS[(1 << N_ACTIONS) - 1], _ALL_LEGAL):
         decide(lr._theta3, lr._expt3, 0, 0, mask, 0.5, probs)
     lr.update(0.0)
-    state = AgreementState(ALGORITHMS[cfg.agreement] if cfg.agreement != "exact" else PUSH_SUM, 0.0, lr.n_oa if cfg.learner == "agree-all" else None,
-                           lr.e_oa if cfg.learner == "agree-all" else None)
+    tables = cfg.learner == "agree-all"
+    alg = PUSH_SUM if cfg.agreement == "exact" else ALGORITHMS[cfg.agreement]
+    state = AgreementState(alg, 0.0, lr.n_oa if tables else None, lr.e_oa if tables else None)
     state.step(0, 1, np.array([1]), [state.x.copy()], (0, 0), np.array([[1, 0]]))
