@@ -8,25 +8,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from world.actions import N_ACTIONS
+from world.actions import N_ACTIONS, bits_mask
 
 from .agreement import ALGORITHMS, PAIRWISE, PUSH_SUM, mix, mixing_weights, pairwise_partner
 from .config import RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update
 from .streams import module_rng
 
-__all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "bits_mask", "warm_up"]
+__all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "warm_up"]
 
 _ALL_LEGAL = np.ones(N_ACTIONS, dtype=np.bool_)
-
-
-_MASKS = ((np.arange(1 << N_ACTIONS)[:, None] >> np.arange(N_ACTIONS)) & 1).astype(np.bool_)
-_MASKS.flags.writeable = False
-
-
-def bits_mask(bits: int) -> np.ndarray:
-    """The legal mask of an int (a shared read-only row: copy before changing it)."""
-    return _MASKS[bits]
 
 
 class ModuleLearner:
@@ -177,7 +168,7 @@ def warm_up(cfg: RunConfig) -> None:
     Touches no learner's random stream: a cold numba cache must not change what a run computes."""
     lr = ModuleLearner(0, cfg)
     probs = np.empty(N_ACTIONS)
-    for mask in (_MASKS[(1 << N_ACTIONS) - 1], _ALL_LEGAL):
+    for mask in (bits_mask((1 << N_ACTIONS) - 1), _ALL_LEGAL):
         decide(lr._theta3, lr._expt3, 0, 0, mask, 0.5, probs)
     lr.update(0.0)
     tables = cfg.learner == "agree-all"

@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from world.actions import N_ACTIONS
+from world.actions import N_ACTIONS, bits_mask
 
 from .agreement import algorithm_code
 from .config import RunConfig
 from .files import write_atomic
-from .learner import AgreementState, ModuleLearner, RobustPushSum, bits_mask, warm_up
+from .learner import AgreementState, ModuleLearner, RobustPushSum, warm_up
 from .options import ActorOptions
 from .streams import shim_seed
 from .transport import keys

@@ -7,7 +7,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from . import kernels as K
-from .actions import N_ACTIONS
+from .actions import N_ACTIONS, bits_mask
 from .shapes import check_connected
 
 __all__ = ["Lattice", "SUPPORT_MODES", "SUPPORT_RULES", "support_code", "rule_code"]
@@ -122,7 +122,7 @@ class Lattice:
 
     def legal_mask(self, i: int) -> np.ndarray:
         """Boolean array of shape (9,): which actions module i may take now."""
-        return (self.legal_bits(i) >> np.arange(N_ACTIONS)) & 1 == 1
+        return bits_mask(self.legal_bits(i)).copy()
 
     def is_legal(self, i: int, a: int) -> bool:
         if not 0 <= a < N_ACTIONS:

@@ -22,7 +22,7 @@ import numpy as np
 
 from srmr_actors.agreement import algorithm_code
 from srmr_actors.config import RunConfig
-from srmr_actors.learner import AgreementState, ModuleLearner, bits_mask
+from srmr_actors.learner import AgreementState, ModuleLearner
 from srmr_actors.module_actor import body_to_vector, vector_to_body
 from srmr_actors.streams import world_rng
 from srmr_actors.transport import keys
@@ -38,7 +38,7 @@ from srmr_actors.transport.codec import (
 )
 from srmr_actors.transport.messages import SCHEMAS
 from world import Lattice, turn_order
-from world.actions import N_ACTIONS
+from world.actions import N_ACTIONS, bits_mask
 
 from .header import unpack
 from .reader import Trace
