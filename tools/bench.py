@@ -15,7 +15,10 @@ def shape_for(modules: int) -> str:
     return f"{modules // h}x{h}"
 
 
-def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False) -> None:
+def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False,
+          json_path: str | None = None) -> None:
+    if json_path is not None and not actors:
+        raise ValueError("--json writes the actor figures; add --actors")
     counts = [int(m) for m in modules.split(",") if m.strip()]
     floor = floor_rate()
     print(f"floor kernel (bare cached-softmax decision loop): {floor / 1e6:.2f} M decisions/s")
@@ -28,4 +31,4 @@ def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = Fal
     if actors:
         from .bench_actors import bench_actors
 
-        bench_actors()
+        bench_actors(json_path=json_path)

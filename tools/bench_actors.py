@@ -1,21 +1,43 @@
-"""Actor-engine speed against the raw Zenoh round trip measured in the same run (DESIGN §8)."""
+"""Actor-engine speed against its skeletons and round trips measured in the same run (DESIGN §8)."""
 
 from __future__ import annotations
 
 import csv
 import tempfile
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from srmr_actors.config import RunConfig
-from srmr_actors.launcher import run_actors
+from srmr_actors.files import write_json
+from srmr_actors.launcher import run_actors, split_ids
 from srmr_actors.options import ActorOptions
 from srmr_actors.transport.config import free_port
 from srmr_actors.transport.pingpong import measure_round_trip
+from srmr_actors.transport.skeleton import Pattern, run_skeleton
 
-__all__ = ["bench_actors", "critical_path_exchanges"]
+__all__ = ["CASES", "Case", "bench_actors", "critical_path_exchanges", "measure_case"]
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    """As in the JSON's ``case`` field."""
+    cfg: RunConfig
+
+
+def _cases(episodes: int, big_episodes: int, steps: int = 50, rounds: int = 10) -> list[Case]:
+    base = RunConfig(shape="5x3", episodes=episodes, learner="agree-all", rounds=rounds, steps=steps)
+    return [
+        Case("5x3-sequential", base),
+        Case("5x3-snapshot", base.replace(activation="snapshot")),
+        Case("10x10-sequential", base.replace(shape="10x10", episodes=big_episodes)),
+    ]
+
+
+CASES = tuple(c.name for c in _cases(1, 1))
 
 
 def critical_path_exchanges(cfg: RunConfig) -> float:
@@ -26,33 +48,76 @@ def critical_path_exchanges(cfg: RunConfig) -> float:
     return turns + 1 + 0.5 * cfg.rounds
 
 
-def _timed_run(cfg: RunConfig, procs: int) -> dict:
-    opts = ActorOptions(run=f"bench{uuid.uuid4().hex[:8]}", endpoint=f"tcp/127.0.0.1:{free_port()}", procs=procs)
+def _fresh() -> tuple[str, str]:
+    return f"bench{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
+
+
+def _timed_run(cfg: RunConfig, procs: int) -> tuple[float, float]:
+    """Median episode and agreement seconds of one actor run (the first episode, which pays for
+    process warm-up, left out when there are more than two)."""
+    run, endpoint = _fresh()
     with tempfile.TemporaryDirectory() as out:
-        result = run_actors(cfg, opts, out)
+        run_actors(cfg, ActorOptions(run=run, endpoint=endpoint, procs=procs), out)
         rows = list(csv.DictReader((Path(out) / "metrics.csv").open()))
-    rows = rows[1:] if len(rows) > 2 else rows  # the first episode pays for process warm-up
-    wall = np.array([float(r["wall_s"]) for r in rows])
-    agree = np.array([float(r["agree_s"]) for r in rows])
-    msgs = int(rows[-1]["module_messages"]) + result.world.get("messages_sent", 0)
-    return {"episode_s": float(np.median(wall)), "agree_s": float(np.median(agree)),
-            "msgs_per_s": msgs / max(result.seconds, 1e-9), "seconds": result.seconds}
+    rows = rows[1:] if len(rows) > 2 else rows
+    return (float(np.median([float(r["wall_s"]) for r in rows])),
+            float(np.median([float(r["agree_s"]) for r in rows])))
 
 
-def bench_actors(episodes: int = 8, procs: int = 2) -> None:
-    rtt = measure_round_trip(2000).median
+def _skeleton(cfg: RunConfig, procs: int):
+    run, endpoint = _fresh()
+    return run_skeleton(Pattern.of(cfg, split_ids(cfg.n_modules, procs), run, endpoint))
+
+
+def measure_case(case: Case, procs: int, rtt: float) -> dict:
+    """One case's figures: its skeleton right before and after the actor run, averaged."""
+    cfg = case.cfg
+    before = _skeleton(cfg, procs)
+    episode_s, agree_s = _timed_run(cfg, procs)
+    after = _skeleton(cfg, procs)
+    skel_ep = (before.episode + after.episode) / 2
+    skel_round = (before.round + after.round) / 2
+    per_round = agree_s / cfg.rounds if cfg.rounds else 0.0
+    crit = critical_path_exchanges(cfg) * rtt
+    return {
+        "case": case.name,
+        "episode_ms": episode_s * 1e3,
+        "skeleton_ms": skel_ep * 1e3,
+        "ratio_skeleton": episode_s / skel_ep,
+        "critical_path_ms": crit * 1e3,
+        "ratio": episode_s / crit,
+        "round_ms": per_round * 1e3,
+        "skeleton_round_ms": skel_round * 1e3,
+        "round_ratio_skeleton": per_round / skel_round if skel_round else 0.0,
+        "round_per_rtt": per_round / rtt,
+        "msgs_per_s": before.messages_per_episode / episode_s,
+        "episodes_per_s": 1.0 / episode_s,
+        "skeleton_ms_before_after": [before.episode * 1e3, after.episode * 1e3],
+    }
+
+
+def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None, *,
+                 big_episodes: int = 3, steps: int = 50, rounds: int = 10, pings: int = 2000) -> dict:
+    """Print the actor figures (and write them as JSON to ``json_path``); returns them.
+
+    The defaults are the benchmark; fewer episodes, steps, rounds and pings make a quick check.
+    """
+    rtt = measure_round_trip(pings).median
+    artt = measure_round_trip(pings, asyncio_sides=True).median
     print(f"raw Zenoh round trip (z_ping/z_pong style, plain callbacks): median {rtt * 1e6:.0f} us")
-    print(f"{'run':>28} {'episode ms':>10} {'crit. path ms':>13} {'ratio':>6} {'round ms':>8} "
-          f"{'round/RTT':>9} {'msgs/s':>8}")
-    cases = [
-        ("5x3 sequential", RunConfig(shape="5x3", episodes=episodes, learner="agree-all", rounds=10)),
-        ("5x3 snapshot", RunConfig(shape="5x3", episodes=episodes, learner="agree-all", rounds=10,
-                                   activation="snapshot")),
-        ("10x10 (100 modules) seq.", RunConfig(shape="10x10", episodes=3, learner="agree-all", rounds=10)),
-    ]
-    for name, cfg in cases:
-        r = _timed_run(cfg, procs)
-        crit = critical_path_exchanges(cfg) * rtt
-        per_round = r["agree_s"] / cfg.rounds
-        print(f"{name:>28} {r['episode_s'] * 1e3:>10.1f} {crit * 1e3:>13.1f} {r['episode_s'] / crit:>6.2f} "
-              f"{per_round * 1e3:>8.2f} {per_round / rtt:>9.2f} {r['msgs_per_s']:>8.0f}")
+    print(f"asyncio <-> asyncio round trip (call_soon_threadsafe both sides): median {artt * 1e6:.0f} us")
+    print(f"{'case':>17} {'episode ms':>10} {'skeleton':>8} {'ratio':>5} {'crit.path':>9} {'ratio':>5} "
+          f"{'round ms':>8} {'skel.':>5} {'ratio':>5} {'rnd/RTT':>7} {'msgs/s':>7} {'ep/s':>5}")
+    results = []
+    for case in _cases(episodes, big_episodes, steps, rounds):
+        r = measure_case(case, procs, rtt)
+        results.append(r)
+        print(f"{r['case']:>17} {r['episode_ms']:>10.1f} {r['skeleton_ms']:>8.1f} {r['ratio_skeleton']:>5.2f} "
+              f"{r['critical_path_ms']:>9.1f} {r['ratio']:>5.2f} {r['round_ms']:>8.2f} "
+              f"{r['skeleton_round_ms']:>5.2f} {r['round_ratio_skeleton']:>5.2f} {r['round_per_rtt']:>7.1f} "
+              f"{r['msgs_per_s']:>7.0f} {r['episodes_per_s']:>5.1f}", flush=True)
+    doc = {"rtt_us": rtt * 1e6, "asyncio_rtt_us": artt * 1e6, "procs": procs, "episodes": episodes,
+           "steps": steps, "rounds": rounds, "cases": results}
+    if json_path is not None:
+        write_json(json_path, doc)
+    return doc

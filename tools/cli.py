@@ -32,7 +32,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from .bench import bench
 
-    bench(modules=args.modules, episodes=args.episodes, actors=args.actors)
+    bench(modules=args.modules, episodes=args.episodes, actors=args.actors, json_path=args.json)
     return 0
 
 
@@ -134,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=2000, help="episodes timed at 15 modules (fewer when larger)")
     p.add_argument("--actors", action=argparse.BooleanOptionalAction, default=False,
                    help="also time the actor engine over Zenoh")
+    p.add_argument("--json", metavar="FILE", help="write the actor figures as JSON (with --actors)")
     p.set_defaults(func=_bench)
 
     for name in COMMAND_MODULES:
