@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing
+import threading
 import time
 from collections.abc import AsyncIterator, Callable, Iterator
 from multiprocessing.process import BaseProcess
@@ -116,6 +117,53 @@ async def test_outbox_fills_the_header_and_counts_seq(world: Bus, module: Bus) -
         assert key == keys.act(RUN, 2)
         assert (msg.src, msg.ep, msg.t, msg.seq, msg.body) == (2, 3, i, i, {"a": i})
         assert 0 < msg.stamp <= recv_ns < msg.stamp + 5_000_000_000
+
+
+async def test_a_burst_is_handed_to_the_loop_in_one_wake(world: Bus, module: Bus) -> None:
+    """Samples for several inboxes that arrive while the loop is busy ride one hand-off, in order."""
+    inboxes = [world.subscribe(keys.act(RUN, i)) for i in (0, 1)]
+    await _ready_pair(world, module, keys.act(RUN, 3))
+    outboxes = [module.publisher(keys.act(RUN, i), src=i, run=RUN) for i in (0, 1)]
+    wakes = world.wakes
+    for t in range(50):
+        for out in outboxes:
+            out.put({"a": t % 9}, ep=0, t=t)
+    time.sleep(0.5)  # block the loop: everything arrives before it can drain
+    got = [await _collect(inbox, 50, timeout=5) for inbox in inboxes]
+    assert world.wakes - wakes < 10  # one per sample would be 100
+    for i, received in enumerate(got):
+        assert [decode(r.payload, ACT, run=RUN, senders={i}).t for r in received] == list(range(50))
+
+
+async def test_a_handler_answers_on_the_zenoh_thread_and_passes_the_rest_on(
+    world: Bus, module: Bus, caplog: pytest.LogCaptureFixture
+) -> None:
+    """on_thread answers even turns where they arrive (not on the loop), odd ones reach the inbox,
+    and a handler that raises loses only its own sample."""
+    answers = await _ready_pair(world, module, keys.act(RUN, 1))
+    replies = module.publisher(keys.act(RUN, 1), src=1, run=RUN)
+    threads: set[int] = set()
+
+    def answer(rec: Received) -> bool:
+        m = decode(rec.payload, ACT, run=RUN, senders={-1})
+        if m.t == 7:
+            raise RuntimeError("boom")
+        if m.t % 2:
+            return False
+        threads.add(threading.get_ident())
+        replies.put({"a": m.body["a"]}, ep=0, t=m.t)
+        return True
+
+    turns = module.subscribe(keys.act(RUN, 0), on_thread=answer)
+    await _ready_pair(module, world, keys.act(RUN, 2))  # the module's subscriptions are routed too
+    asks = world.publisher(keys.act(RUN, 0), src=-1, run=RUN)
+    for t in range(10):
+        asks.put({"a": t % 9}, ep=0, t=t)
+    answered = [decode(r.payload, ACT, run=RUN, senders={1}).t for r in await _collect(answers, 5, timeout=5)]
+    passed = [decode(r.payload, ACT, run=RUN, senders={-1}).t for r in await _collect(turns, 4, timeout=5)]
+    assert (answered, passed) == ([0, 2, 4, 6, 8], [1, 3, 5, 9])
+    assert threading.get_ident() not in threads
+    assert "failed on a zenoh thread" in caplog.text and len(turns) == 0
 
 
 async def test_get_times_out(world: Bus) -> None:

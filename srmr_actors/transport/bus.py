@@ -1,7 +1,10 @@
 """The asyncio side of Zenoh: one session per process, samples moved onto the event loop.
 
-Zenoh calls back on its own threads; those callbacks only copy the sample and hand it to the loop
-with ``call_soon_threadsafe``, so they never block zenoh (DESIGN §5). Everything opened through a
+Zenoh calls back on its own threads; those callbacks only copy the sample and hand it to the loop,
+so they never block zenoh (DESIGN §5). Waking a sleeping loop is the expensive part of a message
+on a small machine (a thread wake each), so every inbox of a bus shares one :class:`_Handoff`:
+samples that arrive while a wake is already on its way ride along with it, and the loop takes the
+whole burst in one go instead of one ``call_soon_threadsafe`` per sample. Everything opened through a
 :class:`Bus` is closed when its ``async with`` block ends, whatever ends it. Actors see inboxes of
 plain tuples and outboxes that take a body dict; only this module, config.py and pingpong.py
 import zenoh.
@@ -12,6 +15,8 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import logging
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from types import TracebackType
@@ -19,13 +24,14 @@ from typing import Any, Generic, NamedTuple, Protocol, Self, TypeVar
 
 import zenoh
 
-from .codec import WORLD, Header, encode
+from .codec import WORLD, Encoder
 from .keys import parse
 from .shim import Link, Shim
 
 __all__ = ["Bus", "Inbox", "Outbox", "Presence", "Received"]
 
 _T = TypeVar("_T")
+log = logging.getLogger("srmr.bus")
 
 
 class Received(NamedTuple):
@@ -48,6 +54,41 @@ class _Undeclarable(Protocol):
     def undeclare(self) -> None: ...
 
 
+class _Handoff:
+    """Moves items from zenoh's threads onto the loop: one ``call_soon_threadsafe`` per burst.
+
+    A zenoh thread appends (inbox, item) and schedules a drain only if none is pending; the drain
+    clears that flag *before* it takes items, so an item appended meanwhile is either taken by this
+    drain or schedules the next one: nothing waits for a wake that never comes.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._items: collections.deque[tuple[Inbox[Any], Any]] = collections.deque()
+        self._scheduled = False
+        self.wakes = 0
+        """Drains scheduled so far (each one thread hand-off)."""
+
+    def put(self, inbox: Inbox[Any], item: Any) -> None:
+        """Runs on a zenoh thread: queue, and wake the loop unless a wake is already pending."""
+        self._items.append((inbox, item))
+        if self._scheduled:
+            return
+        self._scheduled = True
+        self.wakes += 1
+        try:
+            self._loop.call_soon_threadsafe(self._drain)
+        except RuntimeError:  # the loop is closed: nobody is left to read
+            pass
+
+    def _drain(self) -> None:
+        self._scheduled = False
+        items = self._items
+        while items:
+            inbox, item = items.popleft()
+            inbox._push(item)
+
+
 class Inbox(Generic[_T]):
     """A bounded queue fed by one zenoh subscriber; made by :meth:`Bus.subscribe`.
 
@@ -60,7 +101,7 @@ class Inbox(Generic[_T]):
         self,
         key_expr: str,
         maxsize: int,
-        loop: asyncio.AbstractEventLoop,
+        handoff: _Handoff,
         declare: Callable[[Callable[[_T], None]], _Undeclarable],
         on_close: Callable[[Inbox[_T]], None],
     ) -> None:
@@ -69,7 +110,7 @@ class Inbox(Generic[_T]):
             raise ValueError(f"maxsize={maxsize!r} is invalid; use an int >= 1")
         self._key_expr = key_expr
         self._maxsize = maxsize
-        self._loop = loop
+        self._handoff = handoff
         self._items: collections.deque[_T] = collections.deque()
         self._ready = asyncio.Event()
         self._closed = False
@@ -97,10 +138,7 @@ class Inbox(Generic[_T]):
 
     def _from_zenoh(self, item: _T) -> None:
         """Runs on a zenoh thread: hand over, never block."""
-        try:
-            self._loop.call_soon_threadsafe(self._push, item)
-        except RuntimeError:  # the loop is closed: nobody is left to read
-            pass
+        self._handoff.put(self, item)
 
     def _push(self, item: _T) -> None:
         if self._closed:
@@ -152,6 +190,8 @@ class Outbox:
     arrive out of order. ``stamp`` is taken when :meth:`put` is called, before any shim delay.
     Delivery is reliable with congestion control BLOCK: zenoh itself never drops silently, and a
     full transmit queue makes :meth:`put` wait (back-pressure on the loop) rather than lose data.
+    :meth:`put` may be called from a zenoh thread too (a turn answered in its callback): seq and
+    send happen under a lock, and a shim delay is then scheduled on the loop thread-safely.
     """
 
     def __init__(
@@ -168,8 +208,7 @@ class Outbox:
         """Internal: use :meth:`Bus.publisher`."""
         self._publisher = publisher
         self._key = str(publisher.key_expr)
-        self._src = src
-        self._run = run
+        self._encoder = Encoder(run, src)
         self._link = link
         self._shim = shim
         self._loop = loop
@@ -179,6 +218,8 @@ class Outbox:
         self._dropped = 0
         self._pending: set[asyncio.TimerHandle] = set()
         self._closed = False
+        self._lock = threading.Lock()
+        self._loop_thread = threading.get_ident()
 
     @property
     def key(self) -> str:
@@ -202,18 +243,21 @@ class Outbox:
 
     def put(self, body: Mapping[str, Any], *, ep: int, t: int) -> int:
         """Encode and send ``body`` (now, after the shim's delay, or never if dropped); return its seq."""
-        if self._closed:
-            raise RuntimeError(f"outbox {self._key!r} is closed")
-        payload = encode(Header(self._run, ep, t, self._src, self._seq, time.time_ns()), body)
-        seq = self._seq
-        self._seq += 1
-        delay = 0.0 if self._shim is None else self._shim.draw(self._link)
-        if delay is None:
-            self._dropped += 1
-        elif delay <= 0.0:
-            self._send(payload)
-        else:
-            self._send_later(delay, payload)
+        with self._lock:
+            if self._closed:
+                raise RuntimeError(f"outbox {self._key!r} is closed")
+            seq = self._seq
+            payload = self._encoder.encode(ep, t, seq, time.time_ns(), body)
+            self._seq += 1
+            delay = 0.0 if self._shim is None else self._shim.draw(self._link)
+            if delay is None:
+                self._dropped += 1
+            elif delay <= 0.0:
+                self._send(payload)
+            elif threading.get_ident() == self._loop_thread:
+                self._send_later(delay, payload)
+            else:
+                self._loop.call_soon_threadsafe(self._send_later, delay, payload)
         return seq
 
     def _send(self, payload: bytes) -> None:
@@ -221,23 +265,29 @@ class Outbox:
         self._sent += 1
 
     def _send_later(self, delay: float, payload: bytes) -> None:
+        if self._closed:  # closed while the hand-off from a zenoh thread was on its way
+            self._dropped += 1
+            return
+
         def fire() -> None:
             self._pending.discard(handle)
-            self._send(payload)
+            with self._lock:
+                self._send(payload)
 
         handle = self._loop.call_later(delay, fire)
         self._pending.add(handle)
 
     def close(self) -> None:
         """Cancel messages still in their shim delay (lost, as at a crash) and undeclare; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        for handle in self._pending:
-            handle.cancel()
-        self._dropped += len(self._pending)
-        self._pending.clear()
-        self._publisher.undeclare()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            for handle in self._pending:
+                handle.cancel()
+            self._dropped += len(self._pending)
+            self._pending.clear()
+            self._publisher.undeclare()
         self._on_close(self)
 
 
@@ -256,6 +306,7 @@ class Bus:
         self._stack = contextlib.AsyncExitStack()
         self._session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._handoff: _Handoff | None = None
         self._entities: set[Inbox[Any] | Outbox] = set()
         self._used = False
 
@@ -264,6 +315,7 @@ class Bus:
             raise RuntimeError("a Bus is opened once; make a new one")
         self._used = True
         self._loop = asyncio.get_running_loop()
+        self._handoff = _Handoff(self._loop)
         opening = asyncio.ensure_future(asyncio.to_thread(zenoh.open, self._config))
         try:
             session = await asyncio.shield(opening)
@@ -295,17 +347,45 @@ class Bus:
             raise RuntimeError("the bus is not open; use it inside 'async with Bus(config) as bus'")
         return self._session, self._loop
 
-    def subscribe(self, key_expr: str, maxsize: int = 10000) -> Inbox[Received]:
-        """Receive every sample on ``key_expr`` (wildcards allowed) as (key, payload, recv_ns)."""
-        session, loop = self._live()
+    def _live_handoff(self) -> tuple[zenoh.Session, _Handoff]:
+        session, _ = self._live()
+        if self._handoff is None:
+            raise RuntimeError("the bus is not open; use it inside 'async with Bus(config) as bus'")
+        return session, self._handoff
+
+    @property
+    def wakes(self) -> int:
+        """Thread hand-offs onto the loop so far: at most one per sample, fewer when samples come in bursts."""
+        return 0 if self._handoff is None else self._handoff.wakes
+
+    def subscribe(
+        self, key_expr: str, maxsize: int = 10000, *, on_thread: Callable[[Received], bool] | None = None
+    ) -> Inbox[Received]:
+        """Receive every sample on ``key_expr`` (wildcards allowed) as (key, payload, recv_ns).
+
+        ``on_thread``, if given, sees each sample first, on the zenoh thread that delivers it: a
+        protocol step that needs no waiting (answer a turn) is taken there, without a hand-off to
+        the loop, and returns True; anything it returns False for goes to the inbox as usual. It
+        must not block, and must guard (with a lock) whatever it shares with the loop. An exception
+        it raises is logged and the sample dropped: zenoh's thread must survive it.
+        """
+        session, handoff = self._live_handoff()
 
         def declare(feed: Callable[[Received], None]) -> zenoh.Subscriber[None]:
             def on_sample(sample: zenoh.Sample) -> None:
-                feed(Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+                rec = Received(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+                if on_thread is None:
+                    feed(rec)
+                    return
+                try:
+                    if not on_thread(rec):
+                        feed(rec)
+                except Exception:
+                    log.exception("handler of %r failed on a zenoh thread; the sample is dropped", rec.key)
 
             return session.declare_subscriber(key_expr, on_sample)
 
-        inbox: Inbox[Received] = Inbox(key_expr, maxsize, loop, declare, self._entities.discard)
+        inbox: Inbox[Received] = Inbox(key_expr, maxsize, handoff, declare, self._entities.discard)
         self._entities.add(inbox)
         return inbox
 
@@ -343,7 +423,7 @@ class Bus:
 
     def watch_liveliness(self, key_expr: str, maxsize: int = 10000) -> Inbox[Presence]:
         """Presence events for tokens on ``key_expr``, starting with those alive now (history)."""
-        session, loop = self._live()
+        session, handoff = self._live_handoff()
 
         def declare(feed: Callable[[Presence], None]) -> zenoh.Subscriber[None]:
             def on_sample(sample: zenoh.Sample) -> None:
@@ -351,7 +431,7 @@ class Bus:
 
             return session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
 
-        inbox: Inbox[Presence] = Inbox(key_expr, maxsize, loop, declare, self._entities.discard)
+        inbox: Inbox[Presence] = Inbox(key_expr, maxsize, handoff, declare, self._entities.discard)
         self._entities.add(inbox)
         return inbox
 

@@ -28,6 +28,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "WORLD",
     "ArrayType",
+    "Encoder",
     "Field",
     "Header",
     "Message",
@@ -218,19 +219,39 @@ def _wire_value(name: str, value: Any) -> Any:
     )
 
 
+class Encoder:
+    """Encodes one sender's messages on one run; the header's constant part (v, run, src) is packed
+    once, the rest per message, giving the bytes :func:`encode` gives."""
+
+    def __init__(self, run: str, src: int) -> None:
+        Header(run, 0, 0, src, 0, 0)  # the same checks as a header's
+        self._packer = msgpack.Packer(use_bin_type=True)
+        self._pack = pack = self._packer.pack
+        self._v_run = pack("v") + pack(SCHEMA_VERSION) + pack("run") + pack(run)
+        self._src = pack("src") + pack(src)
+        self._keys = {name: pack(name) for name in HEADER_FIELDS}
+
+    def encode(self, ep: int, t: int, seq: int, stamp: int, body: Mapping[str, Any]) -> bytes:
+        """Serialize one message; numpy scalars become Python numbers, arrays become little-endian bin."""
+        for name, value in (("ep", ep), ("t", t), ("seq", seq), ("stamp", stamp)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"header {name}={value!r} is invalid; use an int >= 0")
+        pack, k = self._pack, self._keys
+        parts = [self._packer.pack_map_header(len(HEADER_FIELDS) + len(body)), self._v_run,
+                 k["ep"], pack(ep), k["t"], pack(t), self._src, k["seq"], pack(seq), k["stamp"], pack(stamp)]
+        for name, value in body.items():
+            if not isinstance(name, str) or name in HEADER_FIELDS:
+                raise ValueError(
+                    f"body field name {name!r} is invalid; use a str that is not a header field {HEADER_FIELDS}"
+                )
+            parts.append(pack(name))
+            parts.append(pack(_wire_value(name, value)))
+        return b"".join(parts)
+
+
 def encode(header: Header, body: Mapping[str, Any]) -> bytes:
     """Serialize one message; numpy scalars become Python numbers, arrays become little-endian bin."""
-    doc: dict[str, Any] = {"v": SCHEMA_VERSION}
-    for name in HEADER_FIELDS[1:]:
-        doc[name] = getattr(header, name)
-    for name, value in body.items():
-        if not isinstance(name, str) or name in HEADER_FIELDS:
-            raise ValueError(
-                f"body field name {name!r} is invalid; use a str that is not a header field {HEADER_FIELDS}"
-            )
-        doc[name] = _wire_value(name, value)
-    payload: bytes = msgpack.packb(doc, use_bin_type=True)
-    return payload
+    return Encoder(header.run, header.src).encode(header.ep, header.t, header.seq, header.stamp, body)
 
 
 def _is_int(value: Any) -> bool:
@@ -284,6 +305,8 @@ def _check_range(
             return
         if value.dtype.kind == "f" and not np.isfinite(value).all():
             raise Reject("range", f"field {name!r} holds a non-finite value")
+        if lo is None and hi is None:
+            return  # an unbounded array (choices apply to scalars): no reductions to pay for
         least, most = value.min().item(), value.max().item()
     elif isinstance(value, str):
         if max_len is not None and len(value) > max_len:
