@@ -1,13 +1,14 @@
 """The asyncio side of Zenoh: one session per process, samples moved onto the event loop.
 
 Zenoh calls back on its own threads; those callbacks only copy the sample and hand it to the loop,
-so they never block zenoh (DESIGN §5). Waking a sleeping loop is the expensive part of a message
+so they never block zenoh (DESIGN §5). They run on zenoh's network thread itself (not on the extra
+Python thread zenoh would put between them by default). Waking a sleeping loop is the expensive part of a message
 on a small machine (a thread wake each), so every inbox of a bus shares one :class:`_Handoff`:
 samples that arrive while a wake is already on its way ride along with it, and the loop takes the
 whole burst in one go instead of one ``call_soon_threadsafe`` per sample. Everything opened through a
 :class:`Bus` is closed when its ``async with`` block ends, whatever ends it. Actors see inboxes of
-plain tuples and outboxes that take a body dict; only this module, config.py and pingpong.py
-import zenoh.
+plain tuples and outboxes that take a body dict; only this module, config.py, pingpong.py and
+skeleton.py import zenoh.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from typing import Any, Generic, NamedTuple, Protocol, Self, TypeVar
 import zenoh
 
 from .codec import WORLD, Encoder
+from .config import on_network_thread
 from .keys import parse
 from .shim import Link, Shim
 
@@ -218,7 +220,7 @@ class Outbox:
         self._dropped = 0
         self._pending: set[asyncio.TimerHandle] = set()
         self._closed = False
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # zenoh delivers to local subscribers inside put: may re-enter
         self._loop_thread = threading.get_ident()
 
     @property
@@ -383,7 +385,7 @@ class Bus:
                 except Exception:
                     log.exception("handler of %r failed on a zenoh thread; the sample is dropped", rec.key)
 
-            return session.declare_subscriber(key_expr, on_sample)
+            return session.declare_subscriber(key_expr, on_network_thread(on_sample))
 
         inbox: Inbox[Received] = Inbox(key_expr, maxsize, handoff, declare, self._entities.discard)
         self._entities.add(inbox)
@@ -429,7 +431,7 @@ class Bus:
             def on_sample(sample: zenoh.Sample) -> None:
                 feed(Presence(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
-            return session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+            return session.liveliness().declare_subscriber(key_expr, on_network_thread(on_sample), history=True)
 
         inbox: Inbox[Presence] = Inbox(key_expr, maxsize, handoff, declare, self._entities.discard)
         self._entities.add(inbox)

@@ -1,4 +1,5 @@
-"""The one helper that turns endpoints into a ``zenoh.Config`` (STYLE habit 1, like zenoh's common.py)."""
+"""The one helper that turns endpoints into a ``zenoh.Config`` (STYLE habit 1, like zenoh's common.py),
+and the one that says on which thread zenoh runs our callbacks."""
 
 from __future__ import annotations
 
@@ -6,11 +7,12 @@ import ipaddress
 import json
 import re
 import socket
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "free_port", "zenoh_config"]
+__all__ = ["DEFAULT_LISTEN", "free_port", "on_network_thread", "zenoh_config"]
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 """Listen endpoint of a peer given none: loopback, any free port. Peers need one to mesh."""
@@ -79,6 +81,17 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zen
     config.insert_json5("connect/retry", json.dumps({"period_init_ms": 50, "period_max_ms": 500,
                                                      "period_increase_factor": 2}))
     return config
+
+
+def on_network_thread(callback: Callable[[Any], Any]) -> zenoh.handlers.Callback:
+    """A zenoh handler that runs ``callback`` on the zenoh thread that receives the sample.
+
+    A plain Python callable given to zenoh runs on a Python thread of its own, fed from the network
+    thread: one more thread wake per sample, which on a small machine costs as much as the wire
+    (docs/PERFORMANCE.md). The callback must return quickly; it holds the network thread (and the
+    GIL) while it runs.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def free_port() -> int:

@@ -3,9 +3,10 @@
 A skeleton run has the same processes (a world and P module processes over one TCP endpoint), the
 same keys, the same message sizes and the same order as an actor run of a config, but no asyncio,
 no decoding and no learning: module processes answer from the zenoh callback that delivers a
-message, with constant payloads, and the world blocks on a threading event between its turns, as
-zenoh's z_ping does. Dividing an actor run's episode time by its skeleton's says what our own
-layers add, under whatever load the machine has at that moment (DESIGN §8).
+message (on zenoh's network thread), with constant payloads, and the world blocks on a threading
+event between its turns, as zenoh's z_ping does. Dividing an actor run's episode time by its
+skeleton's says what our own layers add, under whatever load the machine has at that moment
+(DESIGN §8).
 
 Payload sizes are the real encoded messages with representative bodies. Agreement vectors are
 sparse and fill up as rounds mix the neighbours' counters in: round k of module m carries
@@ -31,7 +32,7 @@ from world import Lattice
 from ..config import RunConfig
 from . import keys
 from .codec import WORLD, Header, encode
-from .config import zenoh_config
+from .config import on_network_thread, zenoh_config
 
 __all__ = ["AGREE_FILL", "SkeletonTimes", "Pattern", "run_skeleton"]
 
@@ -112,7 +113,10 @@ class SkeletonTimes:
 
 class _Agreement:
     """One module process's agreement rounds, driven from zenoh callbacks: a module sends round
-    k + 1 once every neighbour's round-k message is in (arrivals counted per sender, in order)."""
+    k + 1 once every neighbour's round-k message is in (arrivals counted per sender, in order).
+
+    Messages are published after the lock is released: zenoh delivers a put to this process's own
+    subscribers synchronously, on the publishing thread, which re-enters :meth:`arrive`."""
 
     def __init__(self, p: Pattern, ids: tuple[int, ...], pubs: dict, stats: dict) -> None:
         self.p, self.ids, self.pubs, self.stats = p, ids, pubs, stats
@@ -125,6 +129,7 @@ class _Agreement:
         self.durations: list[tuple[int, float]] = []
         self.episode = dict.fromkeys(ids, 0)
         self.lock = threading.Lock()
+        self.outgoing: list[tuple[zenoh.Publisher, bytes]] = []
 
     def start(self, m: int) -> None:
         with self.lock:
@@ -132,8 +137,9 @@ class _Agreement:
             self.round[m] = 0
             self.base[m] = self.episode[m] * self.p.rounds
             if self.p.rounds:
-                self.pubs[m].put(self.payloads[(m, 0)])
+                self.outgoing.append((self.pubs[m], self.payloads[(m, 0)]))
             self._advance(m)
+        self._flush()
 
     def arrive(self, src: int) -> None:
         with self.lock:
@@ -141,6 +147,13 @@ class _Agreement:
             for m in self.p.nbrs[src]:
                 if m in self.round:
                     self._advance(m)
+        self._flush()
+
+    def _flush(self) -> None:
+        with self.lock:
+            out, self.outgoing = self.outgoing, []
+        for pub, payload in out:
+            pub.put(payload)
 
     def _advance(self, m: int) -> None:
         p = self.p
@@ -150,12 +163,12 @@ class _Agreement:
                 return
             if k + 1 < p.rounds:
                 self.round[m] = k + 1
-                self.pubs[m].put(self.payloads[(m, k + 1)])
+                self.outgoing.append((self.pubs[m], self.payloads[(m, k + 1)]))
                 continue
             self.round[m] = -1
             self.durations.append((self.episode[m], time.perf_counter() - self.started[m]))
             self.episode[m] += 1
-            self.stats[m].put(self.stat_payloads[m])
+            self.outgoing.append((self.stats[m], self.stat_payloads[m]))
 
 
 def _modules(p: Pattern, ids: tuple[int, ...], parent: Connection) -> None:
@@ -170,11 +183,12 @@ def _modules(p: Pattern, ids: tuple[int, ...], parent: Connection) -> None:
                            {m: pub(keys.stats(p.run, m)) for m in ids})
         act_payloads = {m: p.act(m) for m in ids}
         for m in ids:
-            s.declare_subscriber(keys.obs(p.run, m), lambda _s, m=m: acts[m].put(act_payloads[m]))
-            s.declare_subscriber(keys.reward(p.run, m), lambda _s, m=m: agree.start(m))
+            answer = on_network_thread(lambda _s, m=m: acts[m].put(act_payloads[m]))
+            s.declare_subscriber(keys.obs(p.run, m), answer)
+            s.declare_subscriber(keys.reward(p.run, m), on_network_thread(lambda _s, m=m: agree.start(m)))
         s.declare_subscriber(keys.module_wildcard(p.run, "agree"),
-                             lambda smp: agree.arrive(keys.parse(str(smp.key_expr))[2]))
-        s.declare_subscriber(keys.world_ctl(p.run), lambda _s: None)
+                             on_network_thread(lambda smp: agree.arrive(keys.parse(str(smp.key_expr))[2])))
+        s.declare_subscriber(keys.world_ctl(p.run), on_network_thread(lambda _s: None))
         seen: set[str] = set()
         meshed = threading.Event()
 
@@ -232,8 +246,8 @@ def _world(p: Pattern) -> tuple[list[float], int]:
         rew = [s.declare_publisher(keys.reward(p.run, i), congestion_control=block) for i in range(p.n)]
         acts, stats = _Counter(), _Counter()
         stats.expect(p.n)
-        s.declare_subscriber(keys.module_wildcard(p.run, "act"), acts)
-        s.declare_subscriber(keys.module_wildcard(p.run, "stats"), stats)
+        s.declare_subscriber(keys.module_wildcard(p.run, "act"), on_network_thread(acts))
+        s.declare_subscriber(keys.module_wildcard(p.run, "stats"), on_network_thread(stats))
         with s.liveliness().declare_token(keys.alive_world(p.run)):
             stats.wait("the modules' ready reports")
             obs_payload, ctl_payload = p.obs(), p.ctl()
