@@ -287,7 +287,7 @@ def agreement_history(out: str | Path) -> np.ndarray:
     return np.vstack(rows) if rows else np.zeros((0, 4))
 
 
-def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", procs: int = 2,
+def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss: float = 0.0, procs: int = 2,
                      progress: Callable[[int], None] | None = None) -> ActorRun:
     """One learning run of the actor engine on a fresh port and run id (experiments use it like train)."""
     import uuid
@@ -295,5 +295,5 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", procs
     from .transport.config import free_port
 
     opts = ActorOptions(run=f"x{uuid.uuid4().hex[:10]}", endpoint=f"tcp/127.0.0.1:{free_port()}", procs=procs,
-                        delay=delay)
+                        delay=delay, loss=loss)
     return run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None)

@@ -281,3 +281,29 @@ def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_pat
     md = (tmp_path / "report.md").read_text()
     assert "Finished: 6 of 6 trials" in md and "agree-all over Zenoh" in md
     assert (tmp_path / "compare-learners.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.timeout(400)
+def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_in_process(tmp_path):
+    plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
+    assert [c.key for c in plan.conditions] == ["in-process", "zenoh", "zenoh-delay", "zenoh-loss"]
+    ran = run_experiment(plan, procs=1)
+    assert sorted(r.condition for r in ran) == sorted(c.key for c in plan.conditions)
+    assert len({r.seed for r in ran}) == 1  # the same seed in every condition
+    tags = {c["key"]: c["tags"] for c in json.loads((tmp_path / "experiment.json").read_text())["conditions"]}
+    agree_sent = {}
+    for key, delay, loss in (("zenoh", "0", "0.0"), ("zenoh-delay", "exp:1ms", "0.0"), ("zenoh-loss", "0", "0.1")):
+        assert (tags[key]["engine"], tags[key]["delay"], tags[key]["loss"]) == ("actors", delay, loss)
+        theta, cfg = load_policy(tmp_path / key / "trial-000.npz")
+        assert (cfg.activation, cfg.mode, cfg.agreement) == ("snapshot", "async", "push-sum")
+        rows = _rows(tmp_path / key / "trial-000-run" / "metrics.csv")
+        assert len(rows) == SCALES["tiny"].episodes
+        agree_sent[key] = int(rows[-1]["agree_messages"])
+    every = SCALES["tiny"].episodes * 15 * 10  # K = 10 rounds, 15 modules
+    assert agree_sent["zenoh"] == every
+    assert 0.97 * every < agree_sent["zenoh-delay"] < every  # some were still in their delay at a report
+    assert 0.8 * every < agree_sent["zenoh-loss"] < 0.97 * every  # the shim dropped about 10 %
+    assert plan_experiment("async-agreement", out=tmp_path, scale="tiny").pending == []  # resumes: all done
+    write_report(plan)
+    md = (tmp_path / "report.md").read_text()
+    assert "Finished: 4 of 4 trials" in md and "10 % loss" in md and "wall min / trial" in md

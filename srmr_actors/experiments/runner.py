@@ -177,7 +177,8 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
         if theta0 is not None:
             raise ValueError(f"condition {trial.condition.key}: the actor engine starts from zero policies")
         result = learn_over_zenoh(cfg, Path(out) / trial.condition.key / f"{trial.stem}-run",
-                                  delay=trial.condition.tags.get("delay", "0"), progress=progress)
+                                  delay=trial.condition.tags.get("delay", "0"),
+                                  loss=float(trial.condition.tags.get("loss", 0.0)), progress=progress)
     else:
         result = train(cfg, theta0=theta0, frozen=frozen, progress=progress)
     test = evaluate_policy(result.theta, cfg, runs=trial.test_runs, steps=cfg.steps, seed=trial.test_seed)
