@@ -68,7 +68,7 @@ def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[fl
         write_json(out_dir / "world.json", {
             "episodes_done": len(recs), "stop_reason": world.stop_reason, "rejects": world.rejects.as_dict(),
             "module_rejects": sum(world.module_rejects.values()), "messages_sent": world.messages_sent,
-            "alive_at_end": sorted(world.s.alive), "modules": world.n, "deaths": world.deaths,
+            "alive_at_end": sorted(world.alive), "modules": world.n, "deaths": world.deaths,
         })
 
     def on_episode(world, rec) -> None:

@@ -1,9 +1,9 @@
-"""Module actors over Zenoh: one asyncio task per module, several hosted by one process (DESIGN §5).
+"""Module actors over Zenoh: one asyncio task per module, several hosted by one process (docs/DESIGN.md §5).
 
 A module answers the world's observations with sampled actions, and after each episode agrees with
-its lattice neighbours in synchronous rounds (a barrier per round with a deadline; on timeout the
-latest value it has) before its GAPS update. The maths is ModuleLearner / AgreementState; this file
-only moves messages.
+its lattice neighbours before its GAPS update. What it answers and how a round mixes are the
+protocol's (:class:`~.protocol.ModuleCore`, :class:`~.protocol.Agreement`); this file only moves
+messages and waits.
 """
 
 from __future__ import annotations
@@ -18,13 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from world.actions import N_ACTIONS, bits_mask
-
-from .agreement import algorithm_code
 from .config import RunConfig
 from .files import write_atomic
-from .learner import AgreementState, ModuleLearner, RobustPushSum, warm_up
+from .learner import warm_up
 from .options import ActorOptions
+from .protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore
 from .streams import shim_seed
 from .transport import keys
 from .transport.bus import Bus, Received
@@ -34,43 +32,22 @@ from .transport.messages import AGREE, CTL, OBS, REWARD
 from .transport.shim import Shim, parse_delay
 from .waiting import wait_until
 
-__all__ = ["ModuleActor", "ModuleHost", "host_modules", "vector_to_body", "body_to_vector"]
+__all__ = ["ModuleActor", "ModuleHost", "host_modules"]
 
 log = logging.getLogger("srmr.modules")
 
 
-def vector_to_body(x: np.ndarray, deg: int, size: int, push_sum: bool) -> dict:
-    """Sparse wire form of an agreement vector [r, n_oa, e_oa, (w)]: only non-zero table entries."""
-    n_part = x[1:1 + size]
-    e_part = x[1 + size:1 + 2 * size]
-    idx = np.nonzero((n_part != 0) | (e_part != 0))[0].astype(np.int32)
-    return {"deg": deg, "r": float(x[0]), "w": float(x[-1]) if push_sum else 1.0, "idx": idx,
-            "n_val": n_part[idx], "e_val": e_part[idx], "size": size}
-
-
-def body_to_vector(body: dict, size: int, push_sum: bool) -> np.ndarray:
-    x = np.zeros(1 + 2 * size + (1 if push_sum else 0))
-    x[0] = body["r"]
-    idx = np.asarray(body["idx"], dtype=np.int64)
-    x[1 + idx] = body["n_val"]
-    x[1 + size + idx] = body["e_val"]
-    if push_sum:
-        x[-1] = body["w"]
-    return x
-
-
 class ModuleActor:
-    """One module: its learner, its keys, and the episode it is in."""
+    """One module: its protocol core (learner included), its keys, its agreement's wall clock."""
 
     def __init__(self, mid: int, host: "ModuleHost") -> None:
         self.mid = mid
         self.host = host
         cfg, run, bus = host.cfg, host.opts.run, host.bus
-        self.learner = ModuleLearner(mid, cfg)
-        self.ep = 0
+        self.core = ModuleCore(mid, cfg)
         self.agree_s = 0.0
         self.history: list[tuple[float, float]] = []
-        self._answered = (-1, -1)
+        """(wall time, reward estimate) before the last episode's first agreement round and after each."""
         self.agree_event = asyncio.Event()
         self.act_out = bus.publisher(keys.act(run, mid), src=mid, run=run)
         self.agree_out = bus.publisher(keys.agree(run, mid), src=mid, run=run, shim=host.shim)
@@ -78,22 +55,20 @@ class ModuleActor:
         self.obs_in = bus.subscribe(keys.obs(run, mid))
         self.reward_in = bus.subscribe(keys.reward(run, mid))
 
+    @property
+    def ep(self) -> int:
+        return self.core.episode
+
     def on_obs(self, rec: Received) -> None:
-        """Answer one turn: decide with one draw from this module's stream, publish the action."""
+        """Answer one turn at once: a plain call, so it may also run straight from a transport callback."""
         host = self.host
         try:
             m = decode(rec.payload, OBS, run=host.opts.run, senders={WORLD}, min_ep=self.ep)
-            if m.body["obs"] >= host.cfg.n_obs:
-                raise Reject("range", f"obs {m.body['obs']} >= {host.cfg.n_obs}")
-            if (m.ep, m.t) <= self._answered:
-                raise Reject("episode", f"turn (ep {m.ep}, t {m.t}) is already answered")
+            act = self.core.act(m.ep, m.t, m.body)
         except Reject as exc:
             host.rejects.add(exc, rec.key)
             return
-        self._answered = (m.ep, m.t)
-        self.ep = m.ep
-        a = self.learner.decide(m.body["obs"], bits_mask(m.body["mask"]))
-        self.act_out.put({"a": a}, ep=m.ep, t=m.t)
+        self.act_out.put(act, ep=m.ep, t=m.t)
 
     async def serve_obs(self) -> None:
         async for rec in self.obs_in:
@@ -105,100 +80,49 @@ class ModuleActor:
             try:
                 m = decode(rec.payload, REWARD, run=host.opts.run, senders={WORLD}, min_ep=self.ep,
                            limits={"n_modules": host.n_modules})
-                if len(m.body["pos"]) != 2 or len(m.body["npos"]) != 2 * len(m.body["nbrs"]):
-                    raise Reject("schema", "pos needs 2 entries and npos 2 per neighbour")
+                agreement = self.core.agreement(m.ep, m.body)
             except Reject as exc:
                 host.rejects.add(exc, rec.key)
                 continue
-            await self.finish_episode(m.ep, m.body)
+            await self.finish_episode(m.ep, m.body, agreement)
 
-    async def finish_episode(self, ep: int, body: dict) -> None:
+    async def finish_episode(self, ep: int, reward: dict, agreement: Agreement | None) -> None:
         """Agree (unless local), update, report to the world's barrier."""
-        host, cfg = self.host, self.host.cfg
-        alpha = cfg.alpha_at(ep)
-        if cfg.learner == "local":
-            r_used = float(body["r"])
-            self.learner.update(alpha * r_used)
-        else:
+        host = self.host
+        if agreement is not None:
             t_agree = time.perf_counter()
-            agree = self._agree_sync if cfg.mode == "sync" else self._agree_async
-            state = await agree(ep, body)
+            await self._agree(agreement)
             self.agree_s = time.perf_counter() - t_agree
-            r_used = state.agreed_update(self.learner, alpha, int(body["n"]), cfg.n_obs)
-        self.ep = ep + 1
+        r_used = self.core.update(ep, reward, agreement)
         if self.ep % host.opts.checkpoint_every == 0 and self.mid == min(host.actors):
             host.checkpoint()
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1
-        self.stats_out.put({"r_used": r_used, "rejects": host.rejects.total, "agree_s": self.agree_s,
-                            "sent": float(sent), "agree_sent": float(self.agree_out.sent),
-                            "decisions": float(self.learner.decisions)}, ep=ep, t=0)
+        self.stats_out.put(self.core.report(r_used, rejects=host.rejects.total, agree_s=self.agree_s, sent=sent,
+                                            agree_sent=self.agree_out.sent), ep=ep, t=0)
 
-    def _start_state(self, body: dict, robust: bool) -> tuple[AgreementState, list[int], np.ndarray, tuple, np.ndarray]:
-        tables = self.host.cfg.learner == "agree-all"
-        lr = self.learner
-        nbrs = [int(j) for j in body["nbrs"]]
-        n_oa, e_oa = (lr.n_oa, lr.e_oa) if tables else (None, None)
-        state = RobustPushSum(float(body["r"]), n_oa, e_oa, len(nbrs)) if robust \
-            else AgreementState(self.host.alg, float(body["r"]), n_oa, e_oa)
-        degs = np.asarray(body["degs"], dtype=np.int64)
-        pos = (int(body["pos"][0]), int(body["pos"][1]))
-        npos = np.asarray(body["npos"], dtype=np.int64).reshape(-1, 2)
-        self.history = [(time.time(), float(state.estimate()[0]))]
-        return state, nbrs, degs, pos, npos
-
-    def _send(self, x: np.ndarray, deg: int, ep: int, k: int) -> None:
-        host = self.host
-        tables = host.cfg.learner == "agree-all"
-        self.agree_out.put(vector_to_body(x, deg, host.size if tables else 0, host.push_sum), ep=ep, t=k)
-
-    def _done_early(self, t0: float) -> bool:
-        """Time budget spent, or the last round moved the reward estimate by less than epsilon."""
-        cfg = self.host.cfg
-        if cfg.agree_time and time.perf_counter() - t0 >= cfg.agree_time:
-            return True
-        h = self.history
-        return bool(cfg.agree_eps) and len(h) > 1 and abs(h[-1][1] - h[-2][1]) < cfg.agree_eps
-
-    async def _agree_sync(self, ep: int, body: dict) -> AgreementState:
-        """K rounds with a barrier each: round k+1 from the neighbours' round-k values (DESIGN §4)."""
-        host = self.host
-        state, nbrs, degs, pos, npos = self._start_state(body, robust=False)
-        t0 = time.perf_counter()
-        for k in range(host.cfg.rounds):
-            self._send(state.x, len(nbrs), ep, k)
-            xs = await host.collect(self, ep, k, nbrs, state.x)
-            state.step(k, len(nbrs), degs, xs, pos, npos)
-            self.history.append((time.time(), float(state.estimate()[0])))
-            if self._done_early(t0):
-                break
-        return state
-
-    async def _agree_async(self, ep: int, body: dict) -> AgreementState:
-        """Partially asynchronous rounds: each module updates with the freshest neighbour values it has,
-        waiting only while some neighbour lags more than ``staleness`` rounds behind (or the deadline)."""
+    async def _agree(self, ag: Agreement) -> None:
+        """The rounds: sync waits for every neighbour's round-k value (deadline: the latest it has);
+        async only while some neighbour lags more than ``staleness`` rounds behind (docs/DESIGN.md §4)."""
         host, cfg = self.host, self.host.cfg
-        robust = cfg.agreement == "push-sum"
-        state, nbrs, degs, pos, npos = self._start_state(body, robust=robust)
+        times = [time.time()]
         t0 = time.perf_counter()
-        for k in range(cfg.rounds):
-            self._send(state.emit() if robust else state.x, len(nbrs), ep, k)
-            await host.wait_fresh(self, ep, nbrs, k - cfg.staleness)
-            latest = [host.latest(ep, j) for j in nbrs]
-            if robust:
-                for j, got in zip(nbrs, latest):
-                    if got is not None:
-                        state.absorb(j, *got)
+        while not ag.done(time.perf_counter() - t0):
+            k = ag.round
+            self.agree_out.put(ag.outgoing(), ep=ag.episode, t=k)
+            if cfg.mode == "sync":
+                await host.wait(self, lambda: host.inbox.has_round(ag.episode, k, ag.nbrs))
+                ag.take_round(host.inbox)
             else:
-                xs = [got[1] if got is not None else state.x for got in latest]
-                state.step(k, len(nbrs), degs, xs, pos, npos)
-            self.history.append((time.time(), float(state.estimate()[0])))
-            if self._done_early(t0):
-                break
-        return state
+                if k - cfg.staleness >= 0:
+                    await host.wait(self, lambda: host.inbox.fresh(ag.episode, ag.nbrs, k - cfg.staleness))
+                ag.take_latest(host.inbox)
+            host.inbox.prune(ag.episode)
+            times.append(time.time())
+        self.history = list(zip(times, ag.estimates))
 
     def ready(self) -> None:
         """Tell the world this module is subscribed and meshed."""
-        self.stats_out.put({"r_used": 0.0, "rejects": 0, "ready": 1.0}, ep=0, t=0)
+        self.stats_out.put(READY_BODY, ep=0, t=0)
 
 
 class ModuleHost:
@@ -208,15 +132,12 @@ class ModuleHost:
         self.cfg, self.opts, self.ids, self.bus = cfg, opts, ids, bus
         self.parts_path = out / "parts" / f"modules-{ids[0]:05d}.npz"
         self.n_modules = cfg.n_modules
-        self.alg = algorithm_code(cfg.agreement)
-        self.push_sum = cfg.agreement == "push-sum"
-        self.size = cfg.n_obs * N_ACTIONS
         self.rejects = RejectCounter(log)
         rng = np.random.default_rng(shim_seed(cfg.seed, min(ids)))
         self.shim = Shim(parse_delay(opts.delay), opts.loss, rng, opts.per_link) \
             if (opts.delay != "0" or opts.loss > 0) else None
         self.actors = {mid: ModuleActor(mid, self) for mid in ids}
-        self._store: dict[tuple[int, int], dict[int, np.ndarray]] = {}
+        self.inbox = AgreementInbox(cfg)
         self.agree_in = bus.subscribe(keys.module_wildcard(opts.run, "agree"))
         self.ctl_in = bus.subscribe(keys.world_ctl(opts.run))
         self.stopped = asyncio.Event()
@@ -227,9 +148,8 @@ class ModuleHost:
         return min(a.ep for a in self.actors.values())
 
     async def serve_agree(self) -> None:
-        """Decode each neighbour value once; keep it by (episode, sender, round) and wake the actors."""
+        """Decode each neighbour value once into the inbox, and wake the actors."""
         run = self.opts.run
-        for_tables = self.cfg.learner == "agree-all"
         async for rec in self.agree_in:
             try:
                 _, _, src = keys.parse(rec.key)
@@ -240,53 +160,16 @@ class ModuleHost:
                            limits={"n_modules": self.n_modules})
                 if m.ep < floor:
                     continue  # the last round of the previous episode, for another process's modules
-                want = self.size if for_tables else 0
-                if m.body["size"] != want:
-                    raise Reject("range", f"table size {m.body['size']}, this run uses {want}")
-                if m.t >= self.cfg.rounds:
-                    raise Reject("range", f"round {m.t} >= {self.cfg.rounds}")
+                self.inbox.add(m.ep, src, m.t, m.body)
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
-            self._store.setdefault((m.ep, src), {})[m.t] = body_to_vector(m.body, want, self.push_sum)
             for actor in self.actors.values():
                 actor.agree_event.set()
 
-    async def collect(self, actor: ModuleActor, ep: int, k: int, nbrs: list[int], own: np.ndarray) -> list[np.ndarray]:
-        """Neighbours' round-k values; past the deadline, the latest each has sent (or our own)."""
-        await wait_until(actor.agree_event, lambda: all(k in self._store.get((ep, j), ()) for j in nbrs),
-                         self.opts.round_deadline)
-        out = []
-        for j in nbrs:
-            got = self._store.get((ep, j), {})
-            if k in got:
-                out.append(got[k])
-            else:
-                older = [r for r in got if r < k]
-                out.append(got[max(older)] if older else own)
-        self._prune(ep)
-        return out
-
-    def latest(self, ep: int, j: int) -> tuple[int, np.ndarray] | None:
-        """(round, vector) of the freshest value neighbour j has sent in episode ep."""
-        got = self._store.get((ep, j))
-        if not got:
-            return None
-        k = max(got)
-        return k, got[k]
-
-    async def wait_fresh(self, actor: ModuleActor, ep: int, nbrs: list[int], min_round: int) -> None:
-        """Until every neighbour has sent a value of round >= min_round (bounded staleness), or the deadline."""
-        if min_round < 0:
-            return
-        await wait_until(actor.agree_event,
-                         lambda: all((got := self.latest(ep, j)) is not None and got[0] >= min_round for j in nbrs),
-                         self.opts.round_deadline)
-        self._prune(ep)
-
-    def _prune(self, ep: int) -> None:
-        for key in [key for key in self._store if key[0] < ep - 1]:
-            del self._store[key]
+    async def wait(self, actor: ModuleActor, done) -> None:
+        """Until ``done()`` holds for the inbox, or the round deadline passes."""
+        await wait_until(actor.agree_event, done, self.opts.round_deadline)
 
     async def serve_ctl(self) -> None:
         async for rec in self.ctl_in:
@@ -341,12 +224,12 @@ def save_parts(path: Path, host: ModuleHost) -> None:
     """This process's policies, by module id, written atomically for the launcher to merge."""
     ids = np.array(sorted(host.actors))
     buf = io.BytesIO()
-    np.savez(buf, ids=ids, theta=np.array([host.actors[i].learner.theta for i in ids]),
+    np.savez(buf, ids=ids, theta=np.array([host.actors[i].core.learner.theta for i in ids]),
              rejects=np.array(json.dumps(host.rejects.as_dict())),
              episodes=np.array([host.actors[i].ep for i in ids]),
              history=np.array([(i, k, t, v) for i in ids for k, (t, v) in enumerate(host.actors[i].history)],
                               dtype=np.float64).reshape(-1, 4),
-             decisions=np.array([host.actors[i].learner.decisions for i in ids]))
+             decisions=np.array([host.actors[i].core.learner.decisions for i in ids]))
     write_atomic(path, buf.getvalue())
 
 

@@ -1,9 +1,8 @@
-"""The world service actor: keeps the lattice, runs the turns, hands out local rewards (DESIGN §2, §5).
+"""The world service actor: the world's protocol (:mod:`.protocol`) connected to Zenoh (docs/DESIGN.md §2, §5).
 
-Activation models: ``sequential`` (one module at a time, in the drawn order: the in-process engine's
-semantics), ``snapshot`` (everyone observes the start-of-step lattice, answers are applied in the
-drawn order with legality re-checked) and ``free`` (answers applied in arrival order on a wall-clock
-tick). A missing answer past the deadline is a NOP; a dead module's turns are NOPs at once.
+Which module is asked what, how answers move the lattice under each activation model and what a
+reward message holds are the protocol's; this shell sends, receives, validates and waits. A
+missing answer past the deadline is a NOP; a dead module's turns are NOPs at once.
 """
 
 from __future__ import annotations
@@ -12,14 +11,15 @@ import asyncio
 import contextlib
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from world import Lattice, turn_order
+from world import Lattice
 
 from .config import RunConfig
 from .options import ActorOptions
+from .protocol import WorldEpisode, end_body, start_body, stop_body
 from .streams import world_rng
 from .transport import keys
 from .transport.bus import Bus, Outbox
@@ -31,7 +31,6 @@ from .waiting import wait_until
 __all__ = ["WorldService", "EpisodeRecord", "serve_world"]
 
 log = logging.getLogger("srmr.world")
-_ALL = (1 << 9) - 1
 
 
 @dataclass
@@ -51,21 +50,9 @@ class EpisodeRecord:
     alive: int
 
 
-@dataclass
-class WorldState:
-    """What the service knows about the modules right now."""
-
-    alive: set[int] = field(default_factory=set)
-    ever_alive: set[int] = field(default_factory=set)
-    expect: dict[int, int] = field(default_factory=dict)
-    """module -> timestep whose answer is awaited."""
-    answers: dict[int, int] = field(default_factory=dict)
-    arrived: list[int] = field(default_factory=list)
-    reports: dict[int, dict] = field(default_factory=dict)
-
-
 class WorldService:
-    """One run's world over a Bus; ``run()`` plays every episode and returns the records."""
+    """One run's world over a Bus: :meth:`run_episode` plays one episode of the protocol's
+    :class:`~.protocol.WorldEpisode`, sending what it asks and feeding it what comes back."""
 
     def __init__(self, cfg: RunConfig, opts: ActorOptions, bus: Bus, agree_values: np.ndarray | None = None) -> None:
         self.cfg, self.opts, self.bus = cfg, opts, bus
@@ -75,7 +62,12 @@ class WorldService:
         self.n = self.shape.n
         self.rng = world_rng(cfg.seed)
         self.ep = 0
-        self.s = WorldState()
+        self.playing: WorldEpisode | None = None
+        """The episode whose turns are being played (None between episodes)."""
+        self.alive: set[int] = set()
+        self.ever_alive: set[int] = set()
+        self.reports: dict[int, dict] = {}
+        """This episode's stats messages, by module."""
         self.changed = asyncio.Event()
         self.rejects = RejectCounter(log)
         self.records: list[EpisodeRecord] = []
@@ -99,21 +91,22 @@ class WorldService:
             raise Reject("sender", f"key {key} names no module of this run")
         return mid
 
+    def on_act(self, key: str, payload: bytes) -> None:
+        """One answer: validated, then handed to the episode in play."""
+        try:
+            mid = self._sender(key)
+            m = decode(payload, ACT, run=self.opts.run, senders={mid}, min_ep=self.ep)
+            if m.ep != self.ep or self.playing is None:
+                raise Reject("episode", f"answer for (ep {m.ep}, t {m.t}) is not awaited")
+            self.playing.answer(mid, m.t, m.body["a"])
+        except (Reject, ValueError) as exc:
+            self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), key)
+            return
+        self.changed.set()
+
     async def serve_acts(self) -> None:
-        s = self.s
         async for rec in self.acts:
-            try:
-                mid = self._sender(rec.key)
-                m = decode(rec.payload, ACT, run=self.opts.run, senders={mid}, min_ep=self.ep)
-                if m.ep != self.ep or s.expect.get(mid) != m.t:
-                    raise Reject("episode", f"answer for (ep {m.ep}, t {m.t}) is not awaited")
-            except (Reject, ValueError) as exc:
-                self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
-                continue
-            del s.expect[mid]
-            s.answers[mid] = m.body["a"]
-            s.arrived.append(mid)
-            self.changed.set()
+            self.on_act(rec.key, rec.payload)
 
     async def serve_stats(self) -> None:
         async for rec in self.stats:
@@ -124,7 +117,7 @@ class WorldService:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
             if m.ep == self.ep:
-                self.s.reports[mid] = m.body
+                self.reports[mid] = m.body
                 self.module_rejects[mid] = m.body["rejects"]
                 self.changed.set()
 
@@ -137,11 +130,12 @@ class WorldService:
             if mid is None or mid >= self.n:
                 continue
             if p.alive:
-                self.s.alive.add(mid)
-                self.s.ever_alive.add(mid)
-            elif mid in self.s.alive and not self.stopping:
-                self.s.alive.discard(mid)
-                self.s.expect.pop(mid, None)
+                self.alive.add(mid)
+                self.ever_alive.add(mid)
+            elif mid in self.alive and not self.stopping:
+                self.alive.discard(mid)
+                if self.playing is not None:
+                    self.playing.drop(mid)
                 self.deaths[mid] = {"episode": self.ep, "noticed_at": time.time()}
                 log.warning("module %d went away during episode %d", mid, self.ep)
                 if self.opts.on_death == "stop":
@@ -152,60 +146,18 @@ class WorldService:
         return await wait_until(self.changed, done, timeout)
 
     # -- turns ----------------------------------------------------------------------------------
-    def _ask(self, lat: Lattice, i: int, t: int, turn: int) -> None:
-        mask = lat.legal_bits(i) if self.cfg.prescreen else _ALL
-        self.s.expect[i] = t
-        self.obs_out[i].put({"obs": lat.observe(i), "mask": mask, "turn": turn}, ep=self.ep, t=t)
-
-    def _take(self, i: int) -> int:
-        """The answer of module i, or NOP when it missed its deadline or is dead."""
-        self.s.expect.pop(i, None)
-        return self.s.answers.pop(i, 0)
-
-    async def _sequential(self, lat: Lattice) -> int:
-        missed = 0
-        for t in range(self.cfg.steps):
-            for turn, i in enumerate(turn_order(self.rng.random(self.n))):
-                i = int(i)
-                if i not in self.s.alive:
-                    continue
-                self._ask(lat, i, t, turn)
-                if not await self._until(lambda: i in self.s.answers or i not in self.s.alive,
-                                         self.opts.turn_deadline):
-                    missed += 1
-                lat.step(i, self._take(i))
-        return missed
-
-    async def _snapshot(self, lat: Lattice) -> int:
-        missed = 0
-        for t in range(self.cfg.steps):
-            order = [int(i) for i in turn_order(self.rng.random(self.n))]
-            asked = [i for i in order if i in self.s.alive]
-            for turn, i in enumerate(asked):
-                self._ask(lat, i, t, turn)
-            await self._until(lambda: not any(i in self.s.expect for i in asked), self.opts.turn_deadline)
-            for i in asked:
-                missed += i not in self.s.answers
-                lat.step(i, self._take(i))
-        return missed
-
-    async def _free(self, lat: Lattice) -> int:
-        """T ticks of wall clock; each tick applies the answers that arrived, in arrival order."""
+    async def _play(self, episode: WorldEpisode) -> None:
+        """Send each batch of asks, then wait for its answers (deadline: a NOP) or, free, for the next tick."""
         loop = asyncio.get_running_loop()
-        for i in sorted(self.s.alive):
-            self._ask(lat, i, 0, 0)
-        start = loop.time()
-        for tick in range(1, self.cfg.steps + 1):
-            await asyncio.sleep(max(0.0, start + tick * self.opts.free_tick - loop.time()))
-            arrived, self.s.arrived = self.s.arrived, []
-            for turn, i in enumerate(arrived):
-                lat.step(i, self.s.answers.pop(i, 0))
-            for turn, i in enumerate(arrived):
-                if i in self.s.alive:
-                    self._ask(lat, i, tick, turn)
-        self.s.expect.clear()
-        self.s.answers.clear()
-        return 0
+        start, tick = loop.time(), 0
+        while (asks := episode.next_asks()) is not None:
+            for ask in asks:
+                self.obs_out[ask.module].put(ask.body, ep=self.ep, t=ask.t)
+            if episode.timed:
+                tick += 1
+                await asyncio.sleep(max(0.0, start + tick * self.opts.free_tick - loop.time()))
+            else:
+                await self._until(lambda: episode.answered, self.opts.turn_deadline)
 
     def warm_up(self) -> None:
         """Compile the lattice kernels on a throwaway lattice before any turn has a deadline."""
@@ -219,59 +171,53 @@ class WorldService:
     # -- episodes -------------------------------------------------------------------------------
     async def wait_ready(self) -> None:
         """Every module token seen and every module's ready report in (it is subscribed and meshed)."""
-        ok = await self._until(lambda: len(self.s.reports) == self.n and len(self.s.alive) == self.n,
+        ok = await self._until(lambda: len(self.reports) == self.n and len(self.alive) == self.n,
                                self.opts.startup_timeout)
         if not ok:
-            missing = sorted(set(range(self.n)) - set(self.s.reports))
+            missing = sorted(set(range(self.n)) - set(self.reports))
             raise TimeoutError(f"world: modules {missing} did not report ready within {self.opts.startup_timeout}s")
 
-    def _end_of_episode(self, lat: Lattice, start: np.ndarray) -> float:
-        pos = lat.positions
-        r = (pos[:, 0] - start[:, 0]).astype(np.float64) if self.agree_values is None else self.agree_values
-        alive = sorted(self.s.alive)
-        live = set(alive)
-        for i in alive:
-            nbrs = [j for j in lat.neighbors(i) if j in live]
-            degs = [len([k for k in lat.neighbors(j) if k in live]) for j in nbrs]
-            self.reward_out[i].put({
-                "r": float(r[i]), "nbrs": np.array(nbrs, np.int32), "degs": np.array(degs, np.int32),
-                "n": len(alive), "pos": pos[i].astype(np.int32), "npos": pos[nbrs].astype(np.int32).ravel(),
-            }, ep=self.ep, t=self.cfg.steps)
-        return float(r.mean())
-
     async def run_episode(self) -> EpisodeRecord:
+        """Play one episode, send the rewards, wait for every live module's report; returns its record."""
         t0 = time.perf_counter()
         cfg = self.cfg
-        lat = Lattice(self.shape.cells, self.shape.terrain, support=cfg.support, support_rule=cfg.support_rule)
-        start = lat.positions.copy()
-        self.s.reports.clear()
-        self.ctl.put({"cmd": "start", "n": self.n}, ep=self.ep, t=0)
-        play = {"sequential": self._sequential, "snapshot": self._snapshot, "free": self._free}[cfg.activation]
-        missed = 0 if self.agree_values is not None else await play(lat)
+        episode = WorldEpisode(cfg, self.ep, self.rng, self.alive)
+        self.reports.clear()
+        self.ctl.put(start_body(self.n), ep=self.ep, t=0)
+        if self.agree_values is None:
+            self.playing = episode
+            try:
+                await self._play(episode)
+            finally:
+                self.playing = None
         play_s = time.perf_counter() - t0
-        reward = self._end_of_episode(lat, start)
-        waiting = set(self.s.alive)
-        if not await self._until(lambda: set(self.s.reports) >= (waiting & self.s.alive), self.opts.barrier_deadline):
-            late = sorted((waiting & self.s.alive) - set(self.s.reports))
+        rewards, reward = episode.rewards(self.agree_values)
+        for rw in rewards:
+            self.reward_out[rw.module].put(rw.body, ep=self.ep, t=cfg.steps)
+        waiting = set(self.alive)
+        if not await self._until(lambda: set(self.reports) >= (waiting & self.alive), self.opts.barrier_deadline):
+            late = sorted((waiting & self.alive) - set(self.reports))
             raise TimeoutError(f"world: modules {late} sent no end-of-episode report for episode {self.ep} "
                                f"within {self.opts.barrier_deadline}s")
-        used = [rep["r_used"] for rep in self.s.reports.values()]
-        self.ctl.put({"cmd": "end", "reward": reward}, ep=self.ep, t=cfg.steps)
-        reports = list(self.s.reports.values())
-        for mid, rep in self.s.reports.items():
+        self.ctl.put(end_body(reward), ep=self.ep, t=cfg.steps)
+        reports = list(self.reports.values())
+        for mid, rep in self.reports.items():
             self.module_sent[mid] = int(rep.get("sent", 0))
-        rec = EpisodeRecord(self.ep + 1, reward, float(np.mean(used)) if used else 0.0,
-                            time.perf_counter() - t0, play_s,
-                            float(np.mean([r.get("agree_s", 0.0) for r in reports])) if reports else 0.0,
-                            sum(self.module_sent.values()), int(sum(r.get("agree_sent", 0.0) for r in reports)),
-                            cfg.steps * self.n, missed, len(self.s.alive))
+        rec = EpisodeRecord(
+            episode=self.ep + 1, reward=reward,
+            agreed_reward=float(np.mean([rep["r_used"] for rep in reports])) if reports else 0.0,
+            wall_s=time.perf_counter() - t0, play_s=play_s,
+            agree_s=float(np.mean([rep.get("agree_s", 0.0) for rep in reports])) if reports else 0.0,
+            module_msgs=sum(self.module_sent.values()),
+            agree_msgs=int(sum(rep.get("agree_sent", 0.0) for rep in reports)),
+            turns=cfg.steps * self.n, missed=episode.missed, alive=len(self.alive))
         self.records.append(rec)
         self.ep += 1
         return rec
 
     def stop(self, reason: str) -> None:
         self.stopping = True
-        self.ctl.put({"cmd": "stop", "reason": reason[:200]}, ep=self.ep, t=0)
+        self.ctl.put(stop_body(reason), ep=self.ep, t=0)
 
     @property
     def messages_sent(self) -> int:
@@ -296,7 +242,7 @@ async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
                     if world.stop_reason:
                         reason = world.stop_reason
                         break
-                    if not world.s.alive:
+                    if not world.alive:
                         reason = "every module has died"
                         break
             except asyncio.CancelledError:

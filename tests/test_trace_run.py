@@ -236,6 +236,16 @@ def test_ctrl_c_during_a_traced_run_leaves_a_complete_readable_trace(tmp_path):
     assert trace.recording["messages"] == len(trace.messages) > 0
     assert trace.recording["missing"] == 0
     assert trace.config.shape == "4x3"
+    # the run stopped inside an episode: verify compares the complete ones only, and says so
+    for actor in ("world", "m/0", "m/11"):
+        verdict = verify(trace, actor)
+        assert verdict.identical, str(verdict)
+        assert verdict.compared > 0
+        assert any("skipped 1 incomplete episode" in note for note in verdict.notes), verdict.notes
+    p = subprocess.run([*SRMR, "replay", str(path), "--verify"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60, check=False)
+    assert p.returncode == 0 and "world: identical" in p.stdout and "skipped 1 incomplete" in p.stdout, \
+        p.stdout + p.stderr
 
 
 async def _publish_then_interrupt(endpoint: str, run: str, proc: subprocess.Popen) -> None:

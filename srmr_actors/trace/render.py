@@ -1,11 +1,10 @@
-"""Pictures from a trace alone (DESIGN §6): the lattice over one episode, and that episode's agreement.
+"""Pictures from a trace alone (docs/DESIGN.md §6): the lattice over one episode, and that episode's agreement.
 
-Observations carry no positions, so the lattice is rebuilt: ``world.Lattice`` from the recorded
-config's shape, then each timestep's recorded actions (``m/<id>/act``) applied in the order the
-world asked for them (the ``obs`` messages' ``t`` and ``turn``). That is exact for sequential
-activation, and for snapshot activation too (answers are applied in the same drawn order); free
-activation applies answers in arrival order on wall-clock ticks and is refused. The rebuilt end
-positions are checked against the ``pos`` the world sent in each module's reward message.
+Observations carry no positions, so the lattice is rebuilt by the world's own protocol object
+(:class:`~srmr_actors.protocol.WorldEpisode`, with the recorded config and seed), fed the recorded
+actions (``m/<id>/act``). That is exact for sequential and snapshot activation; free activation
+applies answers in arrival order on wall-clock ticks and is refused. The rebuilt end positions are
+checked against the ``pos`` the world sent in each module's reward message.
 """
 
 from __future__ import annotations
@@ -15,10 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from srmr_actors.protocol import WorldEpisode, play, skip_episodes
+from srmr_actors.streams import world_rng
 from srmr_actors.transport import keys
 from srmr_actors.transport.codec import WORLD, Reject, decode
 from srmr_actors.transport.messages import ACT, AGREE, OBS, REWARD
-from world import Lattice
 
 from .reader import Trace
 
@@ -52,29 +52,21 @@ def episode_frames(trace: Trace, episode: int) -> tuple[list[np.ndarray], int]:
     Raises ValueError for free activation, or an episode with no recorded observation.
     """
     cfg = trace.config
-    if cfg.activation == "free":
-        raise ValueError("render rebuilds sequential and snapshot activation; free activation applies "
-                         "answers in their wall-clock arrival order, which a trace does not hold")
-    shape = cfg.final_shape
-    n = shape.n
-    asks = sorted((msg.t, msg.body["turn"], mid) for mid, msg in _decoded(trace, "obs", OBS, n)
-                  if msg.ep == episode and msg.src == WORLD)
-    if not asks:
+    n = cfg.n_modules
+    if not any(msg.ep == episode for _, msg in _decoded(trace, "obs", OBS, n)):
         raise ValueError(f"episode {episode} has no recorded observations; episodes in the trace: "
                          f"{episodes(trace)}")
     acts: dict[tuple[int, int], int] = {}
     for mid, msg in _decoded(trace, "act", ACT, n):
         if msg.ep == episode and msg.src == mid:
             acts.setdefault((mid, msg.t), msg.body["a"])
-    lat = Lattice(shape.cells, shape.terrain, support=cfg.support, support_rule=cfg.support_rule)
-    frames = [lat.positions.copy()]
-    by_step: dict[int, list[int]] = {}
-    for t, _, mid in asks:
-        by_step.setdefault(t, []).append(mid)
-    for t in range(cfg.steps):
-        for mid in by_step.get(t, []):
-            lat.step(mid, acts.get((mid, t), 0))
-        frames.append(lat.positions.copy())
+    rng = world_rng(cfg.seed)
+    skip_episodes(cfg, rng, episode)
+    frames: list[np.ndarray] = []
+    world = WorldEpisode(cfg, episode, rng, alive=range(n),
+                         on_timestep=lambda ep: frames.append(ep.lattice.positions.copy()))
+    frames.append(world.lattice.positions.copy())
+    play(world, lambda ask: acts.get((ask.module, ask.t)))
     end = {mid: tuple(int(v) for v in msg.body["pos"]) for mid, msg in _decoded(trace, "reward", REWARD, n)
            if msg.ep == episode}
     wrong = sum(tuple(int(v) for v in frames[-1][mid]) != cell for mid, cell in end.items())

@@ -1,29 +1,40 @@
 """Verify a trace: re-execute the world service or one module actor against the inputs recorded in
-it and compare what it would send with what was recorded, message for message (DESIGN §6).
+it and compare what it would send with what was recorded, message for message (docs/DESIGN.md §6).
 
-Re-execution uses the pure pieces the actors are made of, never their network shells: the world is
-``world.Lattice`` + ``world.turn_order`` + ``streams.world_rng``, fed the recorded actions; a
-module is ``learner.ModuleLearner`` / ``AgreementState``, fed its recorded observations, rewards
-and neighbours' agreement values in recorded order. Outputs are built with ``codec.encode`` and
-compared field by field on the wire form, except for what depends on wall clocks or on other
-traffic (:data:`NOT_COMPARED`). Supported: sequential and snapshot activation for the world; sync
-agreement without a time budget for a module (free activation and async agreement depend on
-arrival times a trace cannot replay). Verification expects a complete trace without gaps: a missing
-message is itself reported as the divergence.
+Re-execution drives the very protocol objects the actors connect to Zenoh (:mod:`srmr_actors.protocol`):
+the world is a ``WorldEpisode`` per episode, fed the recorded actions; a module is a ``ModuleCore``
+fed its recorded observations and rewards, whose ``Agreement`` takes the neighbours' recorded
+values. Outputs are built with ``codec.encode`` and compared field by field on the wire form,
+except for what depends on wall clocks or on other traffic (:data:`NOT_COMPARED`). Supported:
+sequential and snapshot activation for the world; sync agreement without a time budget for a
+module (free activation and async agreement depend on arrival times a trace cannot replay).
+
+Only complete episodes are compared (those whose end the world announced on ``world/ctl``): a
+trace of an interrupted run holds a partial last episode, and the verdict says how many were
+skipped. Within them a missing message is itself reported as the divergence.
 """
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import msgpack
 import numpy as np
 
-from srmr_actors.agreement import algorithm_code
 from srmr_actors.config import RunConfig
-from srmr_actors.learner import AgreementState, ModuleLearner
-from srmr_actors.module_actor import body_to_vector, vector_to_body
+from srmr_actors.protocol import (
+    READY_BODY,
+    AgreementInbox,
+    Ask,
+    ModuleCore,
+    WorldEpisode,
+    end_body,
+    play,
+    start_body,
+    stop_body,
+)
 from srmr_actors.streams import world_rng
 from srmr_actors.transport import keys
 from srmr_actors.transport.codec import (
@@ -37,9 +48,6 @@ from srmr_actors.transport.codec import (
     encode,
 )
 from srmr_actors.transport.messages import SCHEMAS
-from world import Lattice, turn_order
-from world.actions import N_ACTIONS, bits_mask
-
 from .header import unpack
 from .reader import Trace
 
@@ -52,11 +60,6 @@ NOT_COMPARED: dict[str, tuple[str, ...]] = {
 """Fields left out of the comparison, per key kind: the sender's wall clock (every message), the
 agreement wall time, and the reject count of the module's whole process (it depends on traffic to
 the other modules of that process)."""
-
-_ALL_LEGAL = (1 << N_ACTIONS) - 1
-_BITS = 1 << np.arange(N_ACTIONS)
-"""Bit a of the wire mask is action a (DESIGN §5)."""
-
 
 @dataclass(frozen=True)
 class Divergence:
@@ -155,61 +158,48 @@ class _Outbox:
 
 # -- the world --------------------------------------------------------------------------------------
 
-def _ask(out: _Outbox, lat: Lattice, cfg: RunConfig, run: str, i: int, ep: int, t: int, turn: int) -> None:
-    """The world's observation message for module i's turn (``WorldService._ask``)."""
-    mask = int(lat.legal_mask(i) @ _BITS) if cfg.prescreen else _ALL_LEGAL
-    out.put(keys.obs(run, i), WORLD, {"obs": lat.observe(i), "mask": mask, "turn": turn}, ep=ep, t=t)
+def complete_episodes(recs: list[_Rec], cfg: RunConfig) -> int:
+    """How many episodes from the first the trace holds whole: those whose end the world announced."""
+    ended = {r.msg.ep for r in recs if r.kind == "ctl" and r.msg is not None and r.msg.src == WORLD
+             and r.msg.body["cmd"] == "end"}
+    done = 0
+    while done < cfg.episodes and done in ended:
+        done += 1
+    return done
 
 
-def _world(recs: list[_Rec], cfg: RunConfig, run: str, notes: list[str]) -> _Outbox:
-    if cfg.activation == "free":
-        raise ValueError("verify re-executes sequential and snapshot activation; free activation applies "
-                         "answers in their wall-clock arrival order at the world, which a trace does not hold")
-    shape = cfg.final_shape
-    n = shape.n
+def _world(recs: list[_Rec], cfg: RunConfig, run: str, episodes: int) -> _Outbox:
+    """The world's messages, re-executed by the protocol's WorldEpisode from the recorded actions."""
     acts: dict[tuple[int, int, int], int] = {}
     for r in recs:
         if r.kind == "act" and r.msg is not None and r.msg.src == r.mid:
             acts.setdefault((r.msg.src, r.msg.ep, r.msg.t), r.msg.body["a"])
-    episodes = min(cfg.episodes, 1 + max((ep for _, ep, _ in acts), default=-1))
-    if episodes < cfg.episodes:
-        notes.append(f"the trace has actions for {episodes} of {cfg.episodes} episodes; the world's stop "
-                     "message is not compared")
+    n = cfg.n_modules
     out = _Outbox(run)
     rng = world_rng(cfg.seed)
     ctl = keys.world_ctl(run)
     for ep in range(episodes):
-        lat = Lattice(shape.cells, shape.terrain, support=cfg.support, support_rule=cfg.support_rule)
-        start = lat.positions.copy()
-        out.put(ctl, WORLD, {"cmd": "start", "n": n}, ep=ep, t=0)
-        for t in range(cfg.steps):
-            order = [int(i) for i in turn_order(rng.random(n))]
-            if cfg.activation == "sequential":
-                for turn, i in enumerate(order):
-                    _ask(out, lat, cfg, run, i, ep, t, turn)
-                    lat.step(i, acts.get((i, ep, t), 0))
-            else:  # snapshot: everyone sees the start-of-step lattice, answers applied in the drawn order
-                for turn, i in enumerate(order):
-                    _ask(out, lat, cfg, run, i, ep, t, turn)
-                for i in order:
-                    lat.step(i, acts.get((i, ep, t), 0))
-        pos = lat.positions
-        r = (pos[:, 0] - start[:, 0]).astype(np.float64)
-        for i in range(n):
-            nbrs = lat.neighbors(i)
-            degs = [len(lat.neighbors(j)) for j in nbrs]
-            out.put(keys.reward(run, i), WORLD, {
-                "r": float(r[i]), "nbrs": np.array(nbrs, np.int32), "degs": np.array(degs, np.int32), "n": n,
-                "pos": pos[i].astype(np.int32), "npos": pos[nbrs].astype(np.int32).ravel()}, ep=ep, t=cfg.steps)
-        out.put(ctl, WORLD, {"cmd": "end", "reward": float(r.mean())}, ep=ep, t=cfg.steps)
+        out.put(ctl, WORLD, start_body(n), ep=ep, t=0)
+        episode = WorldEpisode(cfg, ep, rng, alive=range(n))
+
+        def answer(ask: Ask, ep: int = ep) -> int | None:
+            out.put(keys.obs(run, ask.module), WORLD, ask.body, ep=ep, t=ask.t)
+            return acts.get((ask.module, ep, ask.t))
+
+        play(episode, answer)
+        rewards, reward = episode.rewards()
+        for rw in rewards:
+            out.put(keys.reward(run, rw.module), WORLD, rw.body, ep=ep, t=cfg.steps)
+        out.put(ctl, WORLD, end_body(reward), ep=ep, t=cfg.steps)
     if episodes == cfg.episodes:
-        out.put(ctl, WORLD, {"cmd": "stop", "reason": "finished"}, ep=episodes, t=0)
+        out.put(ctl, WORLD, stop_body("finished"), ep=episodes, t=0)
     return out
 
 
 # -- one module ------------------------------------------------------------------------------------
 
-def _module(recs: list[_Rec], cfg: RunConfig, run: str, mid: int) -> _Outbox:
+def _module(recs: list[_Rec], cfg: RunConfig, run: str, mid: int, episodes: int) -> _Outbox:
+    """Module mid's messages, re-executed by the protocol's ModuleCore from its recorded inputs."""
     if cfg.learner == "centralized":
         raise ValueError("a centralized run has no module actors to verify; use --actor world")
     if cfg.learner != "local" and cfg.mode != "sync":
@@ -217,66 +207,35 @@ def _module(recs: list[_Rec], cfg: RunConfig, run: str, mid: int) -> _Outbox:
                          "at each moment, which a trace does not hold")
     if cfg.learner != "local" and cfg.agree_time:
         raise ValueError(f"agree time budget {cfg.agree_time}s: rounds cut by a wall clock cannot be re-executed")
-    tables = cfg.learner == "agree-all"
-    push_sum = cfg.agreement == "push-sum"
-    size = cfg.n_obs * N_ACTIONS if tables else 0
-    alg = algorithm_code(cfg.agreement)
-    learner = ModuleLearner(mid, cfg)
+    core = ModuleCore(mid, cfg)
+    inbox = AgreementInbox(cfg)
+    for r in recs:
+        if r.kind == "agree" and r.msg is not None and r.msg.src == r.mid:
+            with contextlib.suppress(Reject):
+                inbox.add(r.msg.ep, r.msg.src, r.msg.t, r.msg.body)
     out = _Outbox(run)
     k_act, k_agree, k_stats = keys.act(run, mid), keys.agree(run, mid), keys.stats(run, mid)
-    out.put(k_stats, mid, {"r_used": 0.0, "rejects": 0, "ready": 1.0}, ep=0, t=0)
-    values: dict[tuple[int, int], dict[int, np.ndarray]] = {}
-    for r in recs:
-        if r.kind == "agree" and r.msg is not None and r.msg.src == r.mid and r.msg.body["size"] == size:
-            values.setdefault((r.msg.ep, r.msg.src), {}).setdefault(r.msg.t, body_to_vector(r.msg.body, size, push_sum))
-    answered, ep_now = (-1, -1), 0
+    out.put(k_stats, mid, READY_BODY, ep=0, t=0)
     for r in recs:
         m = r.msg
-        if r.mid != mid or m is None or m.src != WORLD or m.ep < ep_now:
+        if r.mid != mid or m is None or m.src != WORLD or not core.episode <= m.ep < episodes:
             continue
-        if r.kind == "obs":
-            if m.body["obs"] >= cfg.n_obs or (m.ep, m.t) <= answered:
-                continue
-            answered, ep_now = (m.ep, m.t), m.ep
-            out.put(k_act, mid, {"a": learner.decide(m.body["obs"], bits_mask(m.body["mask"]))}, ep=m.ep, t=m.t)
-        elif r.kind == "reward":
-            body, ep = m.body, m.ep
-            if len(body["pos"]) != 2 or len(body["npos"]) != 2 * len(body["nbrs"]):
-                continue
-            alpha = cfg.alpha_at(ep)
-            if cfg.learner == "local":
-                r_used = float(body["r"])
-                learner.update(alpha * r_used)
-            else:
-                state = AgreementState(alg, float(body["r"]), learner.n_oa if tables else None,
-                                       learner.e_oa if tables else None)
-                nbrs = [int(j) for j in body["nbrs"]]
-                degs = np.asarray(body["degs"], dtype=np.int64)
-                pos = (int(body["pos"][0]), int(body["pos"][1]))
-                npos = np.asarray(body["npos"], dtype=np.int64).reshape(-1, 2)
-                history = [float(state.estimate()[0])]
-                for k in range(cfg.rounds):
-                    out.put(k_agree, mid, vector_to_body(state.x, len(nbrs), size, push_sum), ep=ep, t=k)
-                    xs = [_round_value(values.get((ep, j), {}), k, state.x) for j in nbrs]
-                    state.step(k, len(nbrs), degs, xs, pos, npos)
-                    history.append(float(state.estimate()[0]))
-                    if cfg.agree_eps and abs(history[-1] - history[-2]) < cfg.agree_eps:
-                        break
-                r_used = state.agreed_update(learner, alpha, int(body["n"]), cfg.n_obs)
-            ep_now = ep + 1
-            n_agree = out.seq.get(k_agree, 0)
-            sent = out.seq.get(k_act, 0) + n_agree + out.seq[k_stats] + 1
-            out.put(k_stats, mid, {"r_used": r_used, "rejects": 0, "agree_s": 0.0, "sent": float(sent),
-                                   "agree_sent": float(n_agree), "decisions": float(learner.decisions)}, ep=ep, t=0)
+        try:
+            if r.kind == "obs":
+                out.put(k_act, mid, core.act(m.ep, m.t, m.body), ep=m.ep, t=m.t)
+            elif r.kind == "reward":
+                agreement = core.agreement(m.ep, m.body)
+                while agreement is not None and not agreement.done():
+                    out.put(k_agree, mid, agreement.outgoing(), ep=m.ep, t=agreement.round)
+                    agreement.take_round(inbox)
+                r_used = core.update(m.ep, m.body, agreement)
+                n_agree = out.seq.get(k_agree, 0)
+                sent = out.seq.get(k_act, 0) + n_agree + out.seq[k_stats] + 1
+                out.put(k_stats, mid, core.report(r_used, rejects=0, agree_s=0.0, sent=sent, agree_sent=n_agree),
+                        ep=m.ep, t=0)
+        except Reject:
+            continue  # the actor rejects it too, and sends nothing
     return out
-
-
-def _round_value(got: dict[int, np.ndarray], k: int, own: np.ndarray) -> np.ndarray:
-    """A neighbour's round-k value; as the actor does past its deadline: the latest older one, or our own."""
-    if k in got:
-        return got[k]
-    older = [r for r in got if r < k]
-    return got[max(older)] if older else own
 
 
 # -- comparison ------------------------------------------------------------------------------------
@@ -313,8 +272,11 @@ def _first_difference(kind: str, sent: dict[str, Any], recorded: dict[str, Any])
     return None
 
 
-def _compare(recs: list[_Rec], out: _Outbox, src: int, actor: str, notes: list[str]) -> Verdict:
+def _compare(recs: list[_Rec], out: _Outbox, src: int, actor: str, episodes: int, notes: list[str]) -> Verdict:
+    """Each message the re-execution sent against the recorded one of the same key and seq; recorded
+    messages of episodes from ``episodes`` on (incomplete ones) are not compared, unless re-sent."""
     mine = set(out.seq)
+    sent_seqs = {(key, doc["seq"]) for key, doc in out.sent}
     recorded: dict[tuple[str, int], tuple[int, str, dict[str, Any]]] = {}
     foreign = 0
     for where, r in enumerate(recs):
@@ -322,6 +284,9 @@ def _compare(recs: list[_Rec], out: _Outbox, src: int, actor: str, notes: list[s
             continue
         if r.doc is None or r.doc.get("src") != src or not isinstance(r.doc.get("seq"), int):
             foreign += 1
+            continue
+        later = not isinstance(r.doc.get("ep"), int) or r.doc["ep"] >= episodes
+        if later and (r.key, r.doc["seq"]) not in sent_seqs:
             continue
         recorded.setdefault((r.key, r.doc["seq"]), (where, r.kind, r.doc))
     if foreign:
@@ -351,12 +316,22 @@ def verify(trace: Trace, actor: str = "world") -> Verdict:
     cfg = trace.config
     run = _run_of(trace)
     n = cfg.n_modules
+    head, _, tail = actor.partition("/")
+    if actor != "world" and (head != "m" or not tail.isdigit() or not 0 <= int(tail) < n):
+        raise ValueError(f"actor {actor!r} is invalid; use world or m/ID with ID in 0..{n - 1}")
+    if actor == "world" and cfg.activation == "free":
+        raise ValueError("verify re-executes sequential and snapshot activation; free activation applies "
+                         "answers in their wall-clock arrival order at the world, which a trace does not hold")
     recs = _index(trace, run, n)
     notes: list[str] = [] if trace.complete else [trace.problem]
+    episodes = complete_episodes(recs, cfg)
+    started = {r.msg.ep for r in recs if r.kind == "ctl" and r.msg is not None and r.msg.src == WORLD
+               and r.msg.body["cmd"] == "start"}
+    skipped = len({ep for ep in started if ep >= episodes})
+    if episodes < cfg.episodes:
+        notes.append(f"compared the {episodes} complete episodes of {cfg.episodes}; skipped {skipped} incomplete "
+                     f"episode{'s' if skipped != 1 else ''} (no end recorded), and the stop message")
     if actor == "world":
-        return _compare(recs, _world(recs, cfg, run, notes), WORLD, actor, notes)
-    head, _, tail = actor.partition("/")
-    if head != "m" or not tail.isdigit() or not 0 <= int(tail) < n:
-        raise ValueError(f"actor {actor!r} is invalid; use world or m/ID with ID in 0..{n - 1}")
+        return _compare(recs, _world(recs, cfg, run, episodes), WORLD, actor, episodes, notes)
     mid = int(tail)
-    return _compare(recs, _module(recs, cfg, run, mid), mid, actor, notes)
+    return _compare(recs, _module(recs, cfg, run, mid, episodes), mid, actor, episodes, notes)

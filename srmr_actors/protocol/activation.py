@@ -1,0 +1,77 @@
+"""Activation models: who is asked when, and in which order answers move the lattice (docs/DESIGN.md §2).
+
+Each model is a strategy over a :class:`~.world_episode.WorldEpisode`, interchangeable the way an
+agent-based model swaps its scheduler. ``play`` is a generator: each item it yields is a batch of
+observations to send; the driver sends them, lets answers come in (until the batch is answered or
+its deadline passes, or for a ``timed`` model until the next wall-clock tick) and resumes it, which
+applies the answers and makes the next batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .world_episode import Ask, WorldEpisode
+
+__all__ = ["ACTIVATIONS", "Activation", "Free", "Sequential", "Snapshot"]
+
+
+class Activation:
+    """A turn model; ``timed`` models end their batches on a clock, the others when answered."""
+
+    timed = False
+
+    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+        raise NotImplementedError
+
+
+class Sequential(Activation):
+    """One module at a time in the order drawn for the timestep; each sees the lattice at its turn.
+
+    The thesis' synchronous turn-taking, and the in-process engine's semantics."""
+
+    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+        for t in range(ep.steps):
+            for turn, i in enumerate(ep.draw_order()):
+                if i in ep.alive:
+                    yield [ep.ask(i, t, turn)]
+                    ep.apply(i)
+            ep.end_timestep()
+
+
+class Snapshot(Activation):
+    """Everyone observes the start-of-step lattice; answers are applied in the drawn order, each
+    re-checked for legality on the lattice as it is by then."""
+
+    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+        for t in range(ep.steps):
+            asked = [i for i in ep.draw_order() if i in ep.alive]
+            yield [ep.ask(i, t, turn) for turn, i in enumerate(asked)]
+            for i in asked:
+                ep.apply(i)
+            ep.end_timestep()
+
+
+class Free(Activation):
+    """Modules act whenever their answer arrives: each wall-clock tick applies the answers that came
+    in since the last one, in arrival order, and asks those modules again."""
+
+    timed = True
+
+    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+        asks = [ep.ask(i, 0, 0) for i in sorted(ep.alive)]
+        for tick in range(1, ep.steps + 1):
+            yield asks
+            arrived = ep.take_arrived()
+            for i in arrived:
+                ep.apply(i)
+            ep.end_timestep()
+            last = tick == ep.steps
+            asks = [] if last else [ep.ask(i, tick, turn) for turn, i in enumerate(arrived) if i in ep.alive]
+        ep.forget_all()
+
+
+ACTIVATIONS: dict[str, Activation] = {"sequential": Sequential(), "snapshot": Snapshot(), "free": Free()}
+"""The models by their ``--activation`` name."""

@@ -1,0 +1,142 @@
+"""A module's side of the protocol, as data in and data out (docs/DESIGN.md §3, §4, §5).
+
+:class:`ModuleCore` turns an observation into an action and, after the episode, a reward into an
+:class:`Agreement`: the rounds that turn neighbours' values into the agreed update. Nothing here
+waits, sends or reads a clock; the module actor over Zenoh and trace verify drive the same objects.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from world.actions import bits_mask
+
+from ..agreement import algorithm_code
+from ..config import RunConfig
+from ..learner import AgreementState, ModuleLearner, RobustPushSum
+from ..transport.codec import Reject
+from .inbox import AgreementInbox, table_size, vector_to_body
+
+__all__ = ["Agreement", "ModuleCore", "READY_BODY"]
+
+READY_BODY = {"r_used": 0.0, "rejects": 0, "ready": 1.0}
+"""The stats message that tells the world a module is subscribed and meshed."""
+
+
+class Agreement:
+    """One module's agreement rounds after one episode, on the reward (and the counter tables).
+
+    Each round: send :meth:`outgoing`, then take the neighbours' values from the inbox, all of
+    round k (:meth:`take_round`, sync) or the freshest each has sent (:meth:`take_latest`, async)."""
+
+    def __init__(self, cfg: RunConfig, episode: int, body: dict, learner: ModuleLearner) -> None:
+        self.cfg, self.episode = cfg, episode
+        self.size = table_size(cfg)
+        self.push_sum = cfg.agreement == "push-sum"
+        self.robust = cfg.mode == "async" and self.push_sum
+        """Asynchronous push-sum runs on running sums, so lost or late mass is not lost for good."""
+        n_oa, e_oa = (learner.n_oa, learner.e_oa) if self.size else (None, None)
+        self.nbrs = [int(j) for j in body["nbrs"]]
+        self.state = RobustPushSum(float(body["r"]), n_oa, e_oa, len(self.nbrs)) if self.robust \
+            else AgreementState(algorithm_code(cfg.agreement), float(body["r"]), n_oa, e_oa)
+        self.degs = np.asarray(body["degs"], dtype=np.int64)
+        self.pos = (int(body["pos"][0]), int(body["pos"][1]))
+        self.npos = np.asarray(body["npos"], dtype=np.int64).reshape(-1, 2)
+        self.round = 0
+        self.estimates = [self.estimate]
+        """The reward estimate before the first round and after each."""
+
+    @property
+    def estimate(self) -> float:
+        return float(self.state.estimate()[0])
+
+    def outgoing(self) -> dict:
+        """This round's agree message body (push-sum over loss: the running sums)."""
+        x = self.state.emit() if self.robust else self.state.x
+        return vector_to_body(x, len(self.nbrs), self.size, self.push_sum)
+
+    def take_round(self, inbox: AgreementInbox) -> None:
+        """Round k+1 from the neighbours' round-k values (late ones: their latest, or our own)."""
+        xs = inbox.round_values(self.episode, self.round, self.nbrs, self.state.x)
+        self._mix(xs)
+
+    def take_latest(self, inbox: AgreementInbox) -> None:
+        """A partially asynchronous round with the freshest value each neighbour has sent."""
+        latest = [inbox.latest(self.episode, j) for j in self.nbrs]
+        if self.robust:
+            for j, got in zip(self.nbrs, latest):
+                if got is not None:
+                    self.state.absorb(j, *got)
+            self._next()
+        else:
+            self._mix([got[1] if got is not None else self.state.x for got in latest])
+
+    def _mix(self, xs: list[np.ndarray]) -> None:
+        self.state.step(self.round, len(self.nbrs), self.degs, xs, self.pos, self.npos)
+        self._next()
+
+    def _next(self) -> None:
+        self.round += 1
+        self.estimates.append(self.estimate)
+
+    def done(self, elapsed_s: float = 0.0) -> bool:
+        """K rounds done; or, after a round, the time budget spent or the estimate moved less than epsilon."""
+        cfg = self.cfg
+        if self.round >= cfg.rounds:
+            return True
+        if self.round == 0:
+            return False
+        if cfg.agree_time and elapsed_s >= cfg.agree_time:
+            return True
+        return bool(cfg.agree_eps) and abs(self.estimates[-1] - self.estimates[-2]) < cfg.agree_eps
+
+
+class ModuleCore:
+    """One module across episodes: its learner, the episode it is in, the last turn it answered."""
+
+    def __init__(self, mid: int, cfg: RunConfig) -> None:
+        self.mid, self.cfg = mid, cfg
+        self.learner = ModuleLearner(mid, cfg)
+        self.episode = 0
+        self._answered = (-1, -1)
+
+    @property
+    def agrees(self) -> bool:
+        """Every learner but ``local`` agrees with its neighbours before its update."""
+        return self.cfg.learner != "local"
+
+    def act(self, ep: int, t: int, obs: dict) -> dict:
+        """The act body answering observation body ``obs`` of (ep, t), with one draw from this module's
+        stream; Reject an observation out of range or a turn already answered."""
+        if obs["obs"] >= self.cfg.n_obs:
+            raise Reject("range", f"obs {obs['obs']} >= {self.cfg.n_obs}")
+        if (ep, t) <= self._answered:
+            raise Reject("episode", f"turn (ep {ep}, t {t}) is already answered")
+        self._answered = (ep, t)
+        self.episode = ep
+        return {"a": self.learner.decide(obs["obs"], bits_mask(obs["mask"]))}
+
+    def agreement(self, ep: int, reward: dict) -> Agreement | None:
+        """The agreement that follows reward body ``reward`` of episode ep (None for the local learner,
+        which does not agree); Reject a reward whose positions do not fit its neighbour list."""
+        if len(reward["pos"]) != 2 or len(reward["npos"]) != 2 * len(reward["nbrs"]):
+            raise Reject("schema", "pos needs 2 entries and npos 2 per neighbour")
+        return Agreement(self.cfg, ep, reward, self.learner) if self.agrees else None
+
+    def update(self, ep: int, reward: dict, agreement: Agreement | None = None) -> float:
+        """The end-of-episode GAPS update, from the local reward or from the agreed estimates; returns
+        the reward it used. The module is in episode ep + 1 afterwards."""
+        alpha = self.cfg.alpha_at(ep)
+        if agreement is None:
+            r_used = float(reward["r"])
+            self.learner.update(alpha * r_used)
+        else:
+            r_used = agreement.state.agreed_update(self.learner, alpha, int(reward["n"]), self.cfg.n_obs)
+        self.episode = ep + 1
+        return r_used
+
+    def report(self, r_used: float, *, rejects: int, agree_s: float, sent: int, agree_sent: int) -> dict:
+        """The end-of-episode stats body the world's barrier waits for."""
+        return {"r_used": r_used, "rejects": rejects, "agree_s": agree_s, "sent": float(sent),
+                "agree_sent": float(agree_sent), "decisions": float(self.learner.decisions)}
+

@@ -1,0 +1,124 @@
+"""The protocol objects on their own: no network, no clock (docs/DESIGN.md §2, §5)."""
+
+import numpy as np
+import pytest
+
+from srmr_actors.config import RunConfig
+from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play, vector_to_body
+from srmr_actors.streams import world_rng
+from srmr_actors.transport.codec import Reject
+from world import Lattice, turn_order
+
+CFG = RunConfig(shape="4x3", episodes=2, steps=6, learner="agree-all", rounds=3, seed=5)
+
+
+def _episode(cfg: RunConfig = CFG, alive=None) -> WorldEpisode:
+    return WorldEpisode(cfg, 0, world_rng(cfg.seed), alive=range(cfg.n_modules) if alive is None else alive)
+
+
+def _highest_legal(ep: WorldEpisode, module: int) -> int:
+    return int(np.flatnonzero(ep.lattice.legal_mask(module))[-1])
+
+
+def test_sequential_asks_one_module_at_a_time_on_the_lattice_as_it_is_at_its_turn():
+    ep = _episode()
+    shape = CFG.final_shape
+    lat = Lattice(shape.cells, shape.terrain)
+    rng = world_rng(CFG.seed)
+    moved = 0
+    for _ in range(CFG.steps):
+        for turn, i in enumerate(turn_order(rng.random(CFG.n_modules))):
+            asks = ep.next_asks()
+            assert [(a.module, a.body["turn"], a.body["obs"], a.body["mask"]) for a in asks] == \
+                [(int(i), turn, lat.observe(int(i)), lat.legal_bits(int(i)))]
+            a = _highest_legal(ep, int(i))
+            ep.answer(int(i), asks[0].t, a)
+            moved += lat.step(int(i), a)
+    assert ep.next_asks() is None
+    assert moved > 0 and np.array_equal(ep.lattice.positions, lat.positions) and ep.missed == 0
+
+
+def test_snapshot_asks_everyone_on_the_start_of_step_lattice_and_rechecks_each_answer():
+    ep = _episode(CFG.replace(activation="snapshot"))
+    before = ep.lattice.positions.copy()
+    asks = ep.next_asks()
+    assert sorted(a.module for a in asks) == list(range(CFG.n_modules))
+    assert [a.body["turn"] for a in asks] == list(range(CFG.n_modules))
+    start = Lattice(before)
+    assert all(a.body["obs"] == start.observe(a.module) for a in asks)
+    for a in asks:  # moves legal on the snapshot, applied one by one with legality re-checked
+        ep.answer(a.module, a.t, _highest_legal(ep, a.module))
+    ep.next_asks()
+    assert ep.missed == 0 and not np.array_equal(ep.lattice.positions, before)
+    assert len({tuple(p) for p in ep.lattice.positions}) == CFG.n_modules  # no two modules in one cell
+
+
+def test_an_answer_that_is_not_awaited_is_rejected_and_a_missing_one_is_a_nop():
+    ep = _episode()
+    (ask,) = ep.next_asks()
+    other = (ask.module + 1) % CFG.n_modules
+    with pytest.raises(Reject, match="not awaited"):
+        ep.answer(other, ask.t, 0)
+    with pytest.raises(Reject, match="not awaited"):
+        ep.answer(ask.module, ask.t + 1, 0)
+    before = ep.lattice.positions.copy()
+    (nxt,) = ep.next_asks()  # no answer came: module ask.module did NOP
+    assert ep.missed == 1 and np.array_equal(ep.lattice.positions, before)
+    with pytest.raises(Reject, match="not awaited"):
+        ep.answer(ask.module, ask.t, 3)  # too late
+
+
+def test_dead_modules_are_not_asked_and_their_drop_ends_the_wait():
+    alive = set(range(CFG.n_modules)) - {3}
+    ep = _episode(CFG.replace(activation="snapshot"), alive=alive)
+    asks = ep.next_asks()
+    assert 3 not in {a.module for a in asks} and not ep.answered
+    for a in asks:
+        if a.module != 5:
+            ep.answer(a.module, a.t, 0)
+    assert not ep.answered
+    alive.discard(5)
+    ep.drop(5)
+    assert ep.answered
+    rewards, _ = ep.rewards()
+    assert {rw.module for rw in rewards} == alive
+    assert all(3 not in rw.body["nbrs"] and rw.body["n"] == len(alive) for rw in rewards)
+
+
+def test_free_activation_is_timed_and_cannot_be_played_offline():
+    ep = _episode(CFG.replace(activation="free"))
+    assert ep.timed
+    with pytest.raises(ValueError, match="wall-clock"):
+        play(ep, lambda ask: 0)
+    ep = _episode(CFG.replace(activation="free"))
+    batches = 0
+    while (asks := ep.next_asks()) is not None:
+        batches += 1
+        for a in asks:
+            ep.answer(a.module, a.t, 0)
+    assert batches == CFG.steps and not ep.awaiting
+
+
+def test_a_module_answers_each_turn_once_and_agrees_from_its_inbox():
+    core = ModuleCore(0, CFG)
+    assert set(core.act(0, 0, {"obs": 5, "mask": 511, "turn": 0})) == {"a"}
+    with pytest.raises(Reject, match="already answered"):
+        core.act(0, 0, {"obs": 5, "mask": 511, "turn": 0})
+    with pytest.raises(Reject, match="obs"):
+        core.act(0, 1, {"obs": CFG.n_obs, "mask": 511, "turn": 0})
+    reward = {"r": 2.0, "nbrs": np.array([1]), "degs": np.array([1]), "n": 2, "pos": np.array([0, 0]),
+              "npos": np.array([1, 0])}
+    with pytest.raises(Reject, match="npos"):
+        core.agreement(0, {**reward, "npos": np.array([1, 0, 2, 0])})
+    ag = core.agreement(0, reward)
+    inbox = AgreementInbox(CFG)
+    neighbour = np.zeros_like(ag.state.x)  # a neighbour with reward 0 and empty tables
+    inbox.add(0, 1, 0, vector_to_body(neighbour, 1, inbox.size, False))
+    assert ag.outgoing()["r"] == 2.0
+    ag.take_round(inbox)
+    assert ag.round == 1 and ag.estimate == pytest.approx(1.0)  # metropolis, two modules: the mean
+    ag.take_round(inbox)  # round 1 of the neighbour is late: its round-0 value stands in
+    assert ag.estimate == pytest.approx(0.5)
+    with pytest.raises(Reject, match="round"):
+        inbox.add(0, 1, CFG.rounds, vector_to_body(neighbour, 1, inbox.size, False))
+    assert core.update(0, reward, ag) == pytest.approx(0.5) and core.episode == 1
