@@ -4,17 +4,24 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
+
+import jsonschema
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
 from srmr_actors.config import RunConfig
+from srmr_actors.trace import DecoderFactory
+from srmr_actors.trace.decoder import decode_message
+from srmr_actors.trace.export import export_json
 from srmr_actors.trace.gaps import SeqTracker
 from srmr_actors.trace.info import trace_info
 from srmr_actors.trace.keyexpr import key_filter, matches
 from srmr_actors.trace.reader import read_trace, recording_summary
 from srmr_actors.trace.replay import retarget
+from srmr_actors.trace.schemas import ARRAY_FIELDS, channel_schema, json_schema
 from srmr_actors.trace.writer import CONFIG_METADATA, TraceWriter
 from srmr_actors.transport import keys
 from srmr_actors.transport.codec import WORLD, Header, decode, encode
@@ -61,7 +68,7 @@ def test_written_trace_opens_with_the_mcap_reader_and_keeps_order_times_and_meta
         channels = {c.topic: c for c in summary.channels.values()}
         assert set(channels) == {keys.obs(RUN, i) for i in range(3)} | {keys.agree(RUN, 0)}
         assert {c.message_encoding for c in channels.values()} == {"msgpack"}
-        assert {c.schema_id for c in channels.values()} == {0}
+        assert {summary.schemas[c.schema_id].name for c in channels.values()} == {"srmr.obs", "srmr.agree"}
         assert summary.statistics.message_count == 3000 + 30 + 1
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert RunConfig.from_dict(json.loads(meta[CONFIG_METADATA]["config"])) == cfg
@@ -136,3 +143,95 @@ def test_retarget_moves_key_and_header_to_the_new_run_and_keeps_the_rest():
     assert moved == encode(Header("new", 3, 2, 1, 9, 12345), body)
     with pytest.raises(ValueError, match="run id"):
         retarget(key, payload, "bad/run")
+
+
+OLD_TRACE = Path(__file__).parent / "data" / "old-format-trace.mcap"
+"""Written by the recorder of before channels named a schema (every channel's schema id 0)."""
+
+
+def _decoded(path) -> list[tuple[str, str | None, dict]]:
+    with open(path, "rb") as f:
+        return [(channel.topic, schema.name if schema else None, doc) for schema, channel, _, doc
+                in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+
+
+def test_every_kind_has_a_json_schema_that_accepts_an_encoded_message_and_refuses_a_wrong_one():
+    assert set(ARRAY_FIELDS) == {"nbrs", "degs", "pos", "npos", "idx", "n_val", "e_val"}
+    doc = decode_message(encode(Header(RUN, 0, 1, WORLD, 0, 5), {"obs": 511, "mask": 3, "turn": 0}))
+    jsonschema.validate(doc, json_schema("obs"))
+    for bad in ({**doc, "obs": 512}, {**doc, "extra": 1}, {k: v for k, v in doc.items() if k != "seq"}):
+        with pytest.raises(jsonschema.ValidationError):
+            jsonschema.validate(bad, json_schema("obs"))
+    stats = decode_message(encode(Header(RUN, 0, 0, 3, 0, 5), {"r_used": 0.5, "rejects": 0, "loss": 1.5}))
+    jsonschema.validate(stats, json_schema("stats"))  # stats carries extra floats by design
+    assert channel_schema(f"srmr/{RUN}/alive/world") is None and channel_schema("srmr/x/elsewhere") is None
+
+
+def test_written_channels_name_their_schema_and_the_standard_reader_decodes_them(tmp_path):
+    path = tmp_path / "a.mcap"
+    _write(path, n=300)
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    names = {summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert names == {"srmr.obs", "srmr.agree"}
+    assert all(s.encoding == "jsonschema" for s in summary.schemas.values())
+    with pytest.raises(ValueError, match="not a msgpack message"):  # the corrupt payload _write adds last
+        _decoded(path)
+    with path.open("rb") as f:
+        docs = []
+        for schema, channel, message, doc in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            docs.append(doc)
+            if len(docs) == 300 + 3:
+                break
+    agree = [d for d in docs if "idx" in d]
+    assert len(agree) == 3 and agree[0]["idx"] == list(range(200)) and len(agree[0]["n_val"]) == 200
+    for d in docs:
+        jsonschema.validate(d, json_schema("agree" if "idx" in d else "obs"))
+
+
+def test_an_old_trace_without_schemas_still_reads_decodes_and_exports(tmp_path):
+    with OLD_TRACE.open("rb") as f:
+        assert {c.schema_id for c in make_reader(f).get_summary().channels.values()} == {0}
+    assert len(read_trace(OLD_TRACE).messages) == 14
+    decoded = _decoded(OLD_TRACE)
+    assert len(decoded) == 14 and {schema for _, schema, _ in decoded} == {None}
+    rewards = [doc for key, _, doc in decoded if key.endswith("/reward")]
+    assert rewards[1]["nbrs"] == [0] and rewards[1]["pos"] == [1, 0]
+    out = tmp_path / "old.json.mcap"
+    assert export_json(OLD_TRACE, out) == {"written": 14, "skipped": 0}
+    _assert_json_trace_validates(out, 14)
+
+
+def _assert_json_trace_validates(path, expected: int) -> None:
+    """Every message of an exported trace parses as JSON and validates against its channel's schema."""
+    seen = 0
+    with path.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            jsonschema.validate(json.loads(message.data), json.loads(schema.data))
+            seen += 1
+    assert seen == expected
+
+
+def test_export_leaves_out_what_is_no_srmr_message_and_keeps_metadata_and_times(tmp_path):
+    src, out = tmp_path / "a.mcap", tmp_path / "a.json.mcap"
+    _write(src, n=300)
+    assert export_json(src, out) == {"written": 303, "skipped": 1}
+    _assert_json_trace_validates(out, 303)
+    original, exported = read_trace(src), read_trace(out)
+    assert exported.metadata[CONFIG_METADATA] == original.metadata[CONFIG_METADATA]
+    assert [m.log_ns for m in exported.messages] == [m.log_ns for m in original.messages[:-1]]
+    with pytest.raises(ValueError, match="another file"):
+        export_json(src, src)
+
+
+def test_trace_info_labels_its_columns_and_export_runs_from_the_command_line(tmp_path, capsys):
+    from tools.cli import main
+
+    assert main(["trace", "info", str(OLD_TRACE)]) == 0
+    table = capsys.readouterr().out.splitlines()
+    header = next(i for i, line in enumerate(table) if line.split()[:2] == ["key", "messages"])
+    assert "first to last" in table[header] and table[header + 1].split()[:2] == ["srmr/old/m/0/act", "2"]
+    out = tmp_path / "x.mcap"
+    assert main(["trace", "export", str(OLD_TRACE), "--json", str(out)]) == 0
+    assert f"wrote {out}: 14 JSON messages" in capsys.readouterr().out

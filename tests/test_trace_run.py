@@ -18,6 +18,7 @@ import time
 import uuid
 from pathlib import Path
 
+import jsonschema
 import msgpack
 import numpy as np
 import pytest
@@ -26,6 +27,8 @@ from mcap.reader import make_reader
 from srmr_actors.config import RunConfig
 from srmr_actors.launcher import run_actors
 from srmr_actors.options import ActorOptions
+from srmr_actors.trace import DecoderFactory
+from srmr_actors.trace.export import export_json
 from srmr_actors.trace.info import trace_info
 from srmr_actors.trace.reader import Trace, read_trace, recording_summary
 from srmr_actors.trace.render import convergence, episode_frames
@@ -71,8 +74,8 @@ def test_trace_of_a_three_process_run_decodes_and_matches_the_run_counters_witho
         reader = make_reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            assert schema is None and channel.message_encoding == "msgpack"
             kind = _kind(channel.topic)
+            assert schema.name == f"srmr.{kind}" and channel.message_encoding == "msgpack"
             m = decode(message.data, SCHEMAS[kind], run=opts.run, senders=range(WORLD, CFG.n_modules),
                        limits={"n_modules": CFG.n_modules})
             assert (message.publish_time, message.sequence) == (m.stamp, m.seq)
@@ -94,6 +97,31 @@ def test_trace_of_a_three_process_run_decodes_and_matches_the_run_counters_witho
     assert summary["keys"] == counts
     assert summary["missing"] == 0 and summary["dropped_by_recorder"] == 0 and summary["undecodable"] == 0
     assert trace_info(read_trace(path))["missing"] == 0
+
+
+def test_the_standard_mcap_reader_decodes_every_message_of_a_fresh_trace_and_the_json_export_validates(
+        traced, tmp_path):
+    opts, _, path, _ = traced
+    total = len(read_trace(path).messages)
+    with path.open("rb") as f:
+        decoded = [(schema, channel, message, doc) for schema, channel, message, doc
+                   in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=False)]
+    assert len(decoded) == total
+    for schema, channel, message, doc in decoded:
+        wire = decode(message.data, SCHEMAS[_kind(channel.topic)], run=opts.run, senders=range(WORLD, CFG.n_modules),
+                      limits={"n_modules": CFG.n_modules})
+        assert doc == {"v": 1, **{k: getattr(wire, k) for k in ("run", "ep", "t", "src", "seq", "stamp")},
+                       **{k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in wire.body.items()}}
+        jsonschema.validate(doc, json.loads(schema.data))
+    out = tmp_path / "run.json.mcap"
+    assert export_json(path, out) == {"written": total, "skipped": 0}
+    seen = 0
+    with out.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            assert channel.message_encoding == "json" and schema.name == f"srmr.{_kind(channel.topic)}"
+            jsonschema.validate(json.loads(message.data), json.loads(schema.data))
+            seen += 1
+    assert seen == total
 
 
 def test_verify_is_identical_on_the_clean_trace(traced):

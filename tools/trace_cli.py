@@ -15,7 +15,7 @@ from srmr_actors.config import RunConfig
 from srmr_actors.options import ActorOptions
 from srmr_actors.trace.reader import Trace, read_trace, recording_summary
 
-__all__ = ["info", "record", "register", "render", "replay", "summary_line", "verify"]
+__all__ = ["export", "info", "record", "register", "render", "replay", "summary_line", "verify"]
 
 _DEFAULT_ENDPOINT = ActorOptions().endpoint
 
@@ -144,6 +144,16 @@ def info(path: str | Path) -> str:
     return text
 
 
+def export(path: str | Path, json_out: str | Path) -> dict[str, int]:
+    """``srmr trace export FILE --json OUT.mcap``: the trace with JSON-encoded channels."""
+    from srmr_actors.trace.export import export_json
+
+    counts = export_json(path, json_out)
+    skipped = f"; left out {counts['skipped']} payloads that are no srmr message" if counts["skipped"] else ""
+    print(f"wrote {json_out}: {counts['written']} JSON messages{skipped}")
+    return counts
+
+
 def _record(args: argparse.Namespace) -> int:
     record(args.run, args.endpoint, args.trace or f"trace-{args.run}.mcap", listen=args.listen,
            config=args.config, duration=args.duration, until_world_stops=args.until_stop)
@@ -172,6 +182,11 @@ def _render(args: argparse.Namespace) -> int:
 
 def _info(args: argparse.Namespace) -> int:
     info(args.file)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    export(args.file, args.json)
     return 0
 
 
@@ -222,3 +237,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = tsub.add_parser("info", help="keys, message counts, time span and gaps")
     q.add_argument("file", help="MCAP trace")
     q.set_defaults(func=_info)
+    q = tsub.add_parser("export", help="write the trace again with JSON-encoded messages, for generic MCAP viewers")
+    q.add_argument("file", help="MCAP trace")
+    q.add_argument("--json", required=True, metavar="OUT.mcap", help="the MCAP file to write (JSON channels, "
+                   "each with its JSON Schema)")
+    q.set_defaults(func=_export)

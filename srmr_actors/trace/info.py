@@ -36,15 +36,17 @@ def trace_info(trace: Trace) -> dict:
 
 
 def format_info(info: dict) -> str:
-    """The report as text: a header, one line per key, then the gaps."""
+    """The report as text: a header, one labelled line per key (messages, and the time from its first
+    to its last message), then the gaps."""
     rate = info["messages"] / info["span_s"] if info["span_s"] > 0 else 0.0
     lines = [(f"{info['path']}: {info['messages']} messages on {len(info['keys'])} keys over "
               f"{info['span_s']:.3f} s ({rate:.0f} messages/s)"),
              f"  file: {'complete' if info['complete'] else 'INCOMPLETE: ' + info['problem']}",
              f"  metadata: {', '.join(info['metadata']) or '-'}"]
-    width = max((len(k) for k in info["keys"]), default=0)
+    width = max((len(k) for k in info["keys"]), default=3)
+    lines.append(f"  {'key':<{width}}  {'messages':>8}  {'first to last':>11}")
     for key, e in info["keys"].items():
-        lines.append(f"  {key:<{width}}  {e['messages']:>8}  {(e['last_ns'] - e['first_ns']) / 1e9:9.3f} s")
+        lines.append(f"  {key:<{width}}  {e['messages']:>8}  {(e['last_ns'] - e['first_ns']) / 1e9:11.3f} s")
     dropped = info["dropped_by_recorder"]
     lines.append(f"  gaps: {info['missing']} missing seqs in {len(info['gapped_streams'])} streams; "
                  f"undecodable payloads: {info['undecodable']}; dropped by the recorder: "

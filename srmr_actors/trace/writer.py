@@ -1,9 +1,10 @@
 """The MCAP side of a recording (DESIGN §6): one channel per key, msgpack messages, run config as
 metadata, gap counts at the end. Pure file I/O: the recorder feeds it what the bus delivered.
 
-MCAP choices: message encoding ``msgpack`` (a well-known encoding of the MCAP registry) with no
-schema (schema id 0), which the spec allows because msgpack is self-describing; the body schemas
-live in ``transport/messages.py`` per key kind, and the kind follows from the topic (the key).
+MCAP choices: message encoding ``msgpack`` (a well-known encoding of the MCAP registry); each
+channel names a JSON Schema ``srmr.<kind>`` of its messages (``schemas.py``, made from the wire
+schemas of ``transport/messages.py``), so MCAP tools can list what a channel carries and
+``decoder.DecoderFactory`` decodes it. A key that carries no srmr message gets no schema (id 0).
 Log time is the receive time, publish time the sender's ``stamp`` and the MCAP sequence the
 sender's ``seq``. Chunks are zstd-compressed and small, so a killed recorder loses little.
 """
@@ -17,11 +18,12 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Self
 
-from mcap.well_known import MessageEncoding
+from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from .gaps import SeqTracker
 from .header import peek
+from .schemas import channel_schema
 
 __all__ = ["CHUNK_SIZE", "CONFIG_METADATA", "RECORDING_METADATA", "TraceWriter"]
 
@@ -50,6 +52,7 @@ class TraceWriter:
         if config:
             self._writer.add_metadata(CONFIG_METADATA, {k: str(v) for k, v in config.items()})
         self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
         self._counts: dict[str, int] = {}
         self.gaps = SeqTracker()
         self.undecodable = 0
@@ -64,7 +67,8 @@ class TraceWriter:
             raise RuntimeError(f"trace {self.path} is closed")
         channel = self._channels.get(key)
         if channel is None:
-            channel = self._channels[key] = self._writer.register_channel(key, MessageEncoding.MessagePack, 0)
+            channel = self._channels[key] = self._writer.register_channel(key, MessageEncoding.MessagePack,
+                                                                          self._schema_id(key))
         head = peek(payload)
         if head is None:
             self.undecodable += 1
@@ -78,6 +82,16 @@ class TraceWriter:
         self.messages += 1
         self._first_ns = self._first_ns or recv_ns
         self._last_ns = max(self._last_ns, recv_ns)
+
+    def _schema_id(self, key: str) -> int:
+        """The id of the key's schema, registered once per kind; 0 for a key of no srmr message."""
+        named = channel_schema(key)
+        if named is None:
+            return 0
+        name, data = named
+        if name not in self._schemas:
+            self._schemas[name] = self._writer.register_schema(name, SchemaEncoding.JSONSchema, data)
+        return self._schemas[name]
 
     def flush(self) -> None:
         """Hand finished chunks to the OS, so that a killed process leaves them readable."""
