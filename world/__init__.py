@@ -9,6 +9,7 @@ from .shapes import Shape, rectangle, shape_from_ascii, shape_from_spec
 __all__ = [
     "ACTIONS", "N_ACTIONS", "NOP", "Lattice", "Shape", "rectangle", "shape_from_ascii", "shape_from_spec",
     "global_reward", "local_rewards", "is_stuck", "rollout", "turn_order", "reference_action", "aec_env",
+    "parallel_env",
 ]
 
 
@@ -19,3 +20,14 @@ def aec_env(shape: str = "5x3", steps: int = 50, prescreen: bool = True, support
 
     return LatticeAECEnv(shape=shape, steps=steps, prescreen=prescreen, support=support, seed=seed,
                          support_rule=support_rule, render_mode=render_mode)
+
+
+def parallel_env(shape: str = "5x3", steps: int = 50, prescreen: bool = True, support: str = "off",
+                 seed: int | None = None, *, support_rule: str = "freeze", render_mode: str | None = None):
+    """PettingZoo ``ParallelEnv`` over this world: every module chooses from the start-of-step lattice,
+    and the moves are applied in the timestep's drawn turn order, each re-checked (the actor engine's
+    ``snapshot`` activation). Made the usual way, ``aec_to_parallel(aec_env(...))``."""
+    from pettingzoo.utils.conversions import aec_to_parallel
+
+    return aec_to_parallel(aec_env(shape, steps, prescreen, support, seed, support_rule=support_rule,
+                                   render_mode=render_mode))

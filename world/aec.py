@@ -3,7 +3,12 @@
 One agent per module, ``module_0`` … ``module_{N-1}`` (agent name suffix = module id). The agent
 selection follows the world's synchronous turn taking: each timestep draws a fresh order
 ``turn_order(rng.random(N))`` from the environment's world stream, and every module gets exactly
-one turn in it, observing the lattice as it is at its own turn. After ``steps`` timesteps every
+one turn in it, observing the lattice as it is at its own turn. ``agents`` lists the live agents in
+this timestep's turn order, so one cycle through ``agents`` is one timestep: that is what lets
+PettingZoo's ``aec_to_parallel`` turn this env into ``world.parallel_env``, where every module
+chooses from the start-of-step lattice and the moves are applied in the drawn order, each one
+re-checked (a move made illegal by an earlier one fails), as the actor engine's ``snapshot``
+activation does. After ``steps`` timesteps every
 agent is truncated (the episode has a fixed length, nobody terminates); each then takes its final
 ``step(None)`` as PettingZoo requires, and ``agents`` empties.
 
@@ -55,16 +60,17 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
     illegal actions fail either way, the module stays). ``support``: ``"off"``, ``"1hop"`` or
     ``"multihop"`` support signals (the observation gains the "I lack support" bit: 512 values);
     ``support_rule``: ``"freeze"`` or ``"no-overhang"``, used when support is on. ``seed``: seeds
-    the turn-order stream until a ``reset(seed=...)`` replaces it. ``render_mode``: None or
-    ``"ansi"`` (``render()`` returns the lattice as ASCII art).
+    the turn-order stream until a ``reset(seed=...)`` replaces it. ``render_mode``: None,
+    ``"ansi"`` (``render()`` returns the lattice as ASCII art) or ``"rgb_array"`` (an ``(H, W, 3)``
+    uint8 image, 16 pixels a cell, of a view that follows the robot eastward and keeps its size).
     """
 
     # a plain class attribute, as AECEnv declares it (a ClassVar would clash with the base's annotation)
     metadata = {  # noqa: RUF012
         "name": "srmr_lattice_v0",
-        "render_modes": ["ansi"],
-        # the turn order changes every timestep, which aec_to_parallel does not allow
-        "is_parallelizable": False,
+        "render_modes": ["ansi", "rgb_array"],
+        # one cycle through ``agents`` (reordered each timestep) is one timestep: see the module doc
+        "is_parallelizable": True,
     }
 
     possible_agents: list[AgentID]
@@ -106,7 +112,7 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
         if support_rule not in SUPPORT_RULES:
             raise ValueError(f"support rule {support_rule!r}: use one of {', '.join(SUPPORT_RULES)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r}: use None or 'ansi'")
+            raise ValueError(f"render_mode {render_mode!r}: use None, 'ansi' or 'rgb_array'")
         self._steps = int(steps)
         self._prescreen = bool(prescreen)
         self._support = support
@@ -232,12 +238,15 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
     def render(self) -> str | None:
         if self.render_mode is None:
             gymnasium.logger.warn(
-                "render() called with render_mode None; make the env with render_mode='ansi'"
+                "render() called with render_mode None; make the env with render_mode='ansi' or 'rgb_array'"
             )
             return None
-        from .render import ascii_art  # Pillow and friends only when drawing
+        from .render import ascii_art, rgb_array  # Pillow and friends only when drawing
 
-        return ascii_art(self._lattice.positions, self._lattice.terrain)
+        pos = self._lattice.positions
+        if self.render_mode == "ansi":
+            return ascii_art(pos, self._lattice.terrain)
+        return rgb_array(pos, self._lattice.terrain, bounds=self._view(pos), cell_px=16)
 
     def state(self) -> np.ndarray:
         """The global state: module cells, N×2 int (a copy)."""
@@ -253,9 +262,17 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
             self._shape.cells, self._shape.terrain, support=self._support, support_rule=self._support_rule
         )
 
+    def _view(self, pos: np.ndarray) -> tuple[int, int, int, int]:
+        """N + 2 columns from the robot's westmost cell and N + 2 rows from the ground's top row: a
+        connected robot of N modules spans at most N of each, so every frame has one size (videos)."""
+        left = int(pos[:, 0].min()) - 1
+        return left, left + self._n + 1, -1, self._n
+
     def _draw_order(self) -> None:
-        """A fresh turn order for the coming timestep, from the world stream (DESIGN §2)."""
+        """A fresh turn order for the coming timestep, from the world stream (DESIGN §2); ``agents``
+        follows it."""
         self._order = turn_order(self._rng.random(self._n))
+        self.agents = [self.possible_agents[int(i)] for i in self._order]
         self._turn = 0
 
     def _selected(self) -> AgentID:

@@ -1,7 +1,7 @@
 """Pictures of the lattice: ASCII, PNG, animated GIF and a self-contained HTML player (DESIGN §2).
 
 Rendering is kept apart from the physics (STYLE, "to avoid") and is pure like the rest of
-``world``: every function takes plain numpy arrays and returns a ``str`` or ``bytes``; the caller
+``world``: every function takes plain numpy arrays and returns a ``str``, ``bytes`` or an array; the caller
 decides where to write them. No file I/O, no clocks, and equal inputs give equal bytes.
 
 Conventions: a frame is an ``(N, 2)`` integer array of cells ``(x, y)``, module id = row index;
@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageDraw, ImageFont
 
-__all__ = ["PALETTE", "ascii_art", "gif_bytes", "html_animation", "png_bytes"]
+__all__ = ["PALETTE", "ascii_art", "gif_bytes", "html_animation", "png_bytes", "rgb_array"]
 
 Bounds = tuple[int, int, int, int]
 """Inclusive cell ranges ``(xmin, xmax, ymin, ymax)`` of a view."""
@@ -407,6 +407,22 @@ def png_bytes(
     Raises ValueError for bad arrays (see ``ascii_art``), bad ``bounds``, ``cell_px`` outside
     [2, 512], ``colors`` not of shape (N,) or not finite, or an image over 40 Mpixel.
     """
+    img = _image(positions, terrain, title=title, cell_px=cell_px, bounds=bounds, colors=colors, cmap=cmap, vlim=vlim)
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def rgb_array(positions: ArrayLike, terrain: ArrayLike = (), *, cell_px: int = 24,
+              bounds: Bounds | None = None) -> NDArray[np.uint8]:
+    """One lattice state as an ``(H, W, 3)`` uint8 array, drawn as ``png_bytes`` draws it: what
+    gymnasium-style ``render_mode="rgb_array"`` returns (video recorders, notebooks)."""
+    return np.asarray(_image(positions, terrain, cell_px=cell_px, bounds=bounds), dtype=np.uint8)
+
+
+def _image(positions: ArrayLike, terrain: ArrayLike, *, title: str | None = None, cell_px: int = 24,
+           bounds: Bounds | None = None, colors: ArrayLike | None = None, cmap: str = "viridis",
+           vlim: tuple[float, float] | None = None) -> Image.Image:
     pos = _cells(positions, "positions")
     ter = _cells(terrain, "terrain")
     _check_world(pos, ter)
@@ -416,10 +432,7 @@ def png_bytes(
     view = _auto_bounds([pos], ter) if bounds is None else _check_bounds(bounds)
     fills = _module_fills(pos.shape[0], colors, cmap, vlim)
     lines = _title_lines(title, view, cell_px) if title else []
-    img = _draw(pos, ter, view, cell_px, fills, lines, len(lines))
-    buf = io.BytesIO()
-    img.save(buf, format="PNG")
-    return buf.getvalue()
+    return _draw(pos, ter, view, cell_px, fills, lines, len(lines))
 
 
 def _gif_palette() -> NDArray[np.int64]:
