@@ -19,7 +19,8 @@ from srmr_actors.options import ActorOptions
 from srmr_actors.transport.config import free_port
 
 from .flags import add_actor_flags, add_flags, config_from_args, options_from_args
-from .results import write_atomic, write_config, write_csv
+from .config_file import add_out_flags
+from .results import claim_out, write_atomic, write_config, write_csv
 
 __all__ = ["register", "agree_once", "initial_values", "AgreeRow", "SWEEPS"]
 
@@ -128,8 +129,10 @@ def _print(rows: list[AgreeRow]) -> None:
 
 
 def agree(cfg: RunConfig, opts: ActorOptions, out: Path, *, init: str, eps: float, all_algorithms: bool,
-          sweep: str | None) -> list[AgreeRow]:
-    """Run the requested agreements, print the table, write summary.csv and the plots."""
+          sweep: str | None, force: bool = False) -> list[AgreeRow]:
+    """Run the requested agreements, print the table, write summary.csv and the plots (``out`` is
+    refused if it holds another run, unless ``force`` empties it)."""
+    out = claim_out(out, force)
     values = initial_values(init, cfg.n_modules, cfg.seed)
     algorithms = ALL_ALGORITHMS if all_algorithms else (cfg.agreement,)
     settings = [(None, None)] if sweep is None else [(sweep, v) for v in SWEEPS[sweep]]
@@ -187,7 +190,7 @@ def _plot_sweep(path: Path, sweep: str, rows: list[AgreeRow], eps: float) -> Non
 def _main(args: argparse.Namespace) -> int:
     cfg = config_from_args(args).replace(episodes=1, learner="agree-reward")
     agree(cfg, options_from_args(args), Path(args.out), init=args.init, eps=args.eps,
-          all_algorithms=args.all_algorithms, sweep=args.sweep)
+          all_algorithms=args.all_algorithms, sweep=args.sweep, force=args.force)
     return 0
 
 
@@ -202,4 +205,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--all-algorithms", action="store_true", help="run neighbors, metropolis, pairwise, push-sum")
     p.add_argument("--sweep", choices=tuple(SWEEPS), help="run a grid of delays or losses")
     p.add_argument("--out", default="results/agree", help="results directory (default: results/agree)")
+    add_out_flags(p)
     p.set_defaults(func=_main)

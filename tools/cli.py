@@ -6,19 +6,20 @@ import argparse
 import importlib
 import sys
 
+from .config_file import add_out_flags, apply_config_file
 from .flags import add_actor_flags, add_flags, config_from_args, options_from_args
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 #: modules that add their own subcommands with ``register(sub)``; keep one idea per module
-COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.experiment_cli", "tools.trace_cli")
+COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.compare", "tools.experiment_cli", "tools.trace_cli")
 
 
 def _learn(args: argparse.Namespace) -> int:
     from .learn import learn
 
     learn(config_from_args(args), args.out, trials=args.trials, procs=args.procs,
-          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet)
+          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet, force=args.force)
     return 0
 
 
@@ -39,7 +40,8 @@ def _bench(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from .run import run
 
-    run(config_from_args(args), options_from_args(args), args.out, quiet=args.quiet, trace=args.trace)
+    run(config_from_args(args), options_from_args(args), args.out, quiet=args.quiet, trace=args.trace,
+        force=args.force)
     return 0
 
 
@@ -96,12 +98,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--freeze-init", action="store_true", help="freeze the rows the initial policy gives (non-zero)")
     p.add_argument("--out", default="results/learn", help="results directory (default: results/learn)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    add_out_flags(p)
     p.set_defaults(func=_learn)
 
     p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh")
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    add_out_flags(p)
     p.set_defaults(func=_run)
 
     p = _actor_job(sub, "world", "the world service alone (module processes started with srmr modules)",
@@ -145,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        args = apply_config_file(parser, argv, args)
         return int(args.func(args) or 0)
     except (ValueError, RuntimeError, TimeoutError) as exc:
         parser.exit(2, f"srmr {args.command}: error: {exc}\n")

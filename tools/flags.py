@@ -11,6 +11,8 @@ from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, Ru
 from srmr_actors.options import ON_DEATH, ActorOptions
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
+from .config_file import CONFIG_FIELDS, OPTION_FIELDS
+
 __all__ = ["add_flags", "config_from_args", "RUN_FLAGS", "add_actor_flags", "options_from_args"]
 
 _FIELD_DOCS = {f.name: f for f in fields(RunConfig)}
@@ -20,6 +22,8 @@ def _shape_arg(value: str) -> str:
     """A WxH name, or a file of ASCII art (its text goes into the config, so results are self-contained)."""
     path = Path(value)
     if "x" in value and value.replace("x", "").isdigit():
+        return value
+    if "\n" in value and set(value) <= set("#.X\n "):  # ASCII art itself, as a config file holds it
         return value
     if path.is_file():
         return path.read_text()
@@ -61,9 +65,10 @@ def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAG
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
-    """The RunConfig the parsed flags describe; bad combinations raise ValueError with the rule."""
+    """The RunConfig the parsed flags describe, over a ``--config`` file's fields; bad combinations
+    raise ValueError with the rule."""
     values = {name: getattr(args, name) for name in RUN_FLAGS if hasattr(args, name)}
-    return RunConfig(**values)
+    return RunConfig(**{**getattr(args, CONFIG_FIELDS, {}), **values})
 
 
 _ACTOR_FLAGS: dict[str, dict] = {
@@ -94,4 +99,5 @@ def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = tu
 
 
 def options_from_args(args: argparse.Namespace) -> ActorOptions:
-    return ActorOptions(**{name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)})
+    values = {name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)}
+    return ActorOptions(**{**getattr(args, OPTION_FIELDS, {}), **values})

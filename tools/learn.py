@@ -14,7 +14,7 @@ from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.policy import load_policy, save_policy
 from srmr_actors.trials import run_trials
 
-from .results import plot_curves, write_config, write_csv, write_json
+from .results import claim_out, plot_curves, write_config, write_csv, write_json
 
 __all__ = ["learn", "write_result"]
 
@@ -33,9 +33,11 @@ def write_result(out: Path, result: TrainResult) -> None:
 
 
 def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None = None,
-          init_policy: str | None = None, freeze_init: bool = False, quiet: bool = False) -> list[TrainResult]:
-    """Run ``trials`` trials (seeds seed, seed+1, ...) and write the results directory ``out``."""
-    out = Path(out)
+          init_policy: str | None = None, freeze_init: bool = False, quiet: bool = False,
+          force: bool = False) -> list[TrainResult]:
+    """Run ``trials`` trials (seeds seed, seed+1, ...) and write the results directory ``out``
+    (refused if it holds another run, unless ``force`` empties it)."""
+    out = claim_out(out, force)
     theta0 = frozen = None
     if init_policy:
         theta0, _ = load_policy(init_policy)

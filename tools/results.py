@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -12,7 +13,30 @@ from srmr_actors.config import RunConfig
 from srmr_actors.files import write_atomic, write_csv, write_json
 from srmr_actors.provenance import code_version
 
-__all__ = ["write_atomic", "write_json", "write_csv", "write_config", "plot_curves", "smooth"]
+__all__ = ["write_atomic", "write_json", "write_csv", "write_config", "claim_out", "plot_curves", "smooth"]
+
+_RUN_MARKERS = ("config.json", "metrics.csv")
+"""Files whose presence says a directory holds a run's results."""
+
+
+def claim_out(out: str | Path, force: bool = False) -> Path:
+    """The results directory of a new run: refused when it holds another run's results (whose files
+    would otherwise mix with the new ones), unless ``force``, which empties it first."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"results directory {out} is a file; choose a directory")
+    held = [name for name in _RUN_MARKERS if (out / name).exists()]
+    if held and not force:
+        raise ValueError(f"{out}/ holds another run ({', '.join(held)}); choose another --out, "
+                         "or add --force to empty it first")
+    if held:
+        for entry in out.iterdir():
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def write_config(out: Path, cfg: RunConfig, **fields: object) -> None:
@@ -30,18 +54,23 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     return (c[idx] - c[lo]) / (idx - lo)
 
 
-def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: str, ylabel: str = "reward",
+def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: str,
+                ylabel: str = "global reward (cells moved east per episode)",
                 reference: float | None = None, window: int | None = None) -> Path:
-    """Learning curves: each entry is (trials, episodes); mean with a ± standard-error band."""
+    """Learning curves: each entry is (trials, episodes); mean with a ± standard-error band, every
+    curve smoothed by one trailing mean (default window: 1 % of the longest curve), which the x
+    label states."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
+    longest = max(np.atleast_2d(np.asarray(r)).shape[1] for r in curves.values())
+    w = window or max(1, longest // 100)
+    banded = False
     for label, runs in curves.items():
         runs = np.atleast_2d(np.asarray(runs, dtype=np.float64))
-        w = window or max(1, runs.shape[1] // 100)
         sm = np.array([smooth(r, w) for r in runs])
         mean = sm.mean(axis=0)
         x = np.arange(1, runs.shape[1] + 1)
@@ -49,9 +78,11 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
         if runs.shape[0] > 1:
             se = sm.std(axis=0, ddof=1) / np.sqrt(runs.shape[0])
             ax.fill_between(x, mean - se, mean + se, alpha=0.25)
+            banded = True
     if reference is not None:
         ax.axhline(reference, color="k", ls="--", lw=1, label=f"reference gait ({reference:.2f})")
-    ax.set_xlabel("episode")
+    smoothing = f"trailing mean over {w} episodes" if w > 1 else "not smoothed"
+    ax.set_xlabel(f"episode (curves: {smoothing}{'; bands: ± s.e. over trials' if banded else ''})")
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)

@@ -13,7 +13,7 @@ from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.launcher import run_actors
 from srmr_actors.options import ActorOptions
 
-from .results import plot_curves, write_config
+from .results import claim_out, plot_curves, write_config
 
 __all__ = ["run", "check_actor_config"]
 
@@ -31,13 +31,14 @@ def check_actor_config(cfg: RunConfig) -> None:
 
 
 def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = False,
-        trace: str | Path | None = None):
+        trace: str | Path | None = None, force: bool = False):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
     ``trace``: also record every message to this MCAP file (DESIGN §6) and report its gaps.
+    ``out`` is refused if it holds another run, unless ``force`` empties it.
     """
     check_actor_config(cfg)
-    out = Path(out)
+    out = claim_out(out, force)
     write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
                f"({opts.procs} procs)", disable=quiet)

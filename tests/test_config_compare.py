@@ -1,0 +1,114 @@
+"""--config FILE, --force and srmr compare, as a user runs them (subprocesses with timeouts)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from srmr_actors.transport.config import free_port
+
+SRMR = [sys.executable, "-m", "tools.cli"]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def srmr(*args, timeout=240):
+    return subprocess.run([*SRMR, *map(str, args)], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _net():
+    return ["--run-id", f"c{uuid.uuid4().hex[:10]}", "--endpoint", f"tcp/127.0.0.1:{free_port()}"]
+
+
+def _theta(out: Path) -> np.ndarray:
+    with np.load(out / "policy.npz") as z:
+        return z["theta"].copy()
+
+
+def test_run_with_a_previous_runs_config_json_reproduces_its_theta(tmp_path):
+    first, again = tmp_path / "run", tmp_path / "again"
+    p = srmr("run", "--shape", "3x2", "--episodes", "4", "--steps", "10", "--rounds", "2", "--seed", "5",
+             "--alpha", "0.05", "--procs", "2", "--quiet", "--out", first, *_net())
+    assert p.returncode == 0, p.stderr
+    p = srmr("run", "--config", first / "config.json", "--out", again, "--quiet", *_net())
+    assert p.returncode == 0, p.stderr
+    saved = [json.loads((d / "config.json").read_text()) for d in (first, again)]
+    assert saved[0]["config"] == saved[1]["config"] and saved[1]["config"]["seed"] == 5
+    assert saved[0]["options"]["run"] != saved[1]["options"]["run"]  # a fresh run id, not the old one's
+    assert np.abs(_theta(first)).sum() > 0 and np.array_equal(_theta(first), _theta(again))
+
+
+def test_flags_beside_a_config_win_and_toml_sets_the_same_fields(tmp_path):
+    base = tmp_path / "base"
+    assert srmr("learn", "--shape", "3x2", "--episodes", "40", "--seed", "3", "--learner", "agree-all",
+                "--out", base, "--quiet").returncode == 0
+    same, other = tmp_path / "same", tmp_path / "other"
+    assert srmr("learn", "--config", base / "config.json", "--out", same, "--quiet").returncode == 0
+    assert np.array_equal(_theta(base), _theta(same))
+    assert srmr("learn", "--config", base / "config.json", "--seed", "4", "--out", other, "--quiet").returncode == 0
+    cfg = json.loads((other / "config.json").read_text())["config"]
+    assert (cfg["seed"], cfg["learner"], cfg["episodes"]) == (4, "agree-all", 40)
+    assert not np.array_equal(_theta(base), _theta(other))
+    toml = tmp_path / "c.toml"
+    toml.write_text('episodes = 30\nsupport-rule = "no-overhang"\n[config]\nshape = "3x2"\nsupport = "1hop"\n')
+    out = tmp_path / "toml"
+    p = srmr("learn", "--config", toml, "--episodes", "20", "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr
+    cfg = json.loads((out / "config.json").read_text())["config"]
+    assert (cfg["episodes"], cfg["shape"], cfg["support"], cfg["support_rule"]) == (20, "3x2", "1hop", "no-overhang")
+    assert len(list(csv.DictReader((out / "metrics.csv").open()))) == 20
+
+
+@pytest.mark.parametrize("text, message", [
+    ("episodes = 10\nfoo = 1\n", "unknown settings ['foo']"),
+    ("episodes = \n", "not TOML"),
+    ("[elsewhere]\nepisodes = 1\n", "unknown tables"),
+    ("loss = 0.1\n", "srmr learn takes no loss"),
+])
+def test_a_bad_config_file_is_refused_with_one_line_and_writes_nothing(tmp_path, text, message):
+    toml = tmp_path / "bad.toml"
+    toml.write_text(text)
+    p = srmr("learn", "--config", toml, "--out", tmp_path / "x")
+    assert p.returncode == 2 and message in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_directory_holding_another_run_is_refused_unless_force_empties_it(tmp_path):
+    out = tmp_path / "r"
+    assert srmr("learn", "--shape", "3x2", "--episodes", "30", "--out", out, "--quiet").returncode == 0
+    (out / "eval.gif").write_bytes(b"GIF89a old")
+    before = (out / "metrics.csv").read_text()
+    p = srmr("learn", "--shape", "3x2", "--episodes", "10", "--out", out, "--quiet")
+    assert p.returncode == 2 and "holds another run" in p.stderr and "--force" in p.stderr
+    assert (out / "metrics.csv").read_text() == before and (out / "eval.gif").exists()
+    p = srmr("learn", "--shape", "3x2", "--episodes", "10", "--out", out, "--quiet", "--force")
+    assert p.returncode == 0, p.stderr
+    assert not (out / "eval.gif").exists() and len((out / "metrics.csv").read_text().splitlines()) == 11
+
+
+def test_compare_overlays_trials_with_their_standard_error_and_prints_a_table(tmp_path):
+    trials, single = tmp_path / "trials", tmp_path / "single"
+    assert srmr("learn", "--shape", "3x2", "--episodes", "60", "--trials", "3", "--procs", "1", "--out", trials,
+                "--quiet").returncode == 0
+    assert srmr("learn", "--shape", "3x2", "--episodes", "40", "--learner", "local", "--out", single,
+                "--quiet").returncode == 0
+    png = tmp_path / "cmp.png"
+    p = srmr("compare", trials, single, "--out", png, "--last", "20")
+    assert p.returncode == 0, p.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = {line.split()[0]: line.split() for line in p.stdout.splitlines() if line.startswith(str(tmp_path))}
+    per_trial = [np.mean([float(r["reward"]) for r in csv.DictReader(f.open())][-20:])
+                 for f in sorted(trials.glob("trials/trial-*/metrics.csv"))]
+    row = rows[str(trials)]
+    assert row[1:5] == ["centralized", "3x2", "3", "60"]
+    assert float(row[6]) == pytest.approx(np.mean(per_trial), abs=1e-3)
+    assert float(row[8]) == pytest.approx(np.std(per_trial, ddof=1) / np.sqrt(3), abs=1e-3)
+    assert rows[str(single)][1:5] == ["local", "3x2", "1", "40"]
+    p = srmr("compare", trials, tmp_path / "nothing", "--out", png)
+    assert p.returncode == 2 and "holds no metrics.csv" in p.stderr

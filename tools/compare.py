@@ -1,0 +1,99 @@
+"""``srmr compare DIR...``: several results directories' learning curves on one plot, and a table.
+
+A directory of ``srmr learn --trials N`` (or of an experiment's condition) holds its trials under
+``trials/trial-*/``: its curve is their mean with a ± standard-error band, and its table row the
+mean ± s.e. over trials of each trial's mean reward over its last episodes. A single-trial
+directory (``srmr learn``, ``srmr run``) is one curve, n = 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .results import plot_curves
+
+__all__ = ["Curves", "compare", "read_curves", "register"]
+
+
+@dataclass(frozen=True)
+class Curves:
+    """The learning curves of one results directory."""
+
+    label: str
+    rewards: np.ndarray
+    """(trials, episodes) global reward, cells."""
+    config: dict
+    """The directory's run config ({} when config.json is missing)."""
+
+
+def _rewards(metrics: Path) -> np.ndarray:
+    with metrics.open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows or "reward" not in rows[0]:
+        raise ValueError(f"{metrics} has no 'reward' column: not a learning run's metrics")
+    return np.array([float(r["reward"]) for r in rows])
+
+
+def read_curves(path: str | Path, label: str | None = None) -> Curves:
+    """A directory's per-trial curves (its ``trials/trial-*/metrics.csv``, else its ``metrics.csv``)."""
+    path = Path(path)
+    trials = sorted(path.glob("trials/trial-*/metrics.csv"))
+    files = trials or [path / "metrics.csv"]
+    if not files[0].is_file():
+        raise ValueError(f"{path} holds no metrics.csv: not a results directory of srmr learn or srmr run")
+    runs = [_rewards(f) for f in files]
+    shortest = min(len(r) for r in runs)
+    config = path / "config.json"
+    cfg = json.loads(config.read_text()).get("config", {}) if config.is_file() else {}
+    return Curves(label or str(path), np.array([r[:shortest] for r in runs]), cfg)
+
+
+def _tail(c: Curves, last: int) -> tuple[float, float]:
+    per_trial = c.rewards[:, -min(last, c.rewards.shape[1]):].mean(axis=1)
+    se = per_trial.std(ddof=1) / np.sqrt(len(per_trial)) if len(per_trial) > 1 else float("nan")
+    return float(per_trial.mean()), float(se)
+
+
+def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window: int | None = None) -> list[Curves]:
+    """Plot every directory's curve into ``out`` (PNG) and print a table; returns what was read."""
+    if not dirs:
+        raise ValueError("compare needs at least one results directory")
+    curves = [read_curves(d) for d in dirs]
+    labels = [c.label for c in curves]
+    if len(set(labels)) < len(labels):
+        raise ValueError(f"results directories given twice: {sorted({x for x in labels if labels.count(x) > 1})}")
+    plot_curves(out, {c.label: c.rewards for c in curves}, window=window, title="srmr compare: learning curves")
+    width = max(len(x) for x in labels + ["directory"])
+    print(f"{'directory':<{width}}  {'learner':>12}  {'shape':>5}  {'trials':>6}  {'episodes':>8}  "
+          f"{'seed':>5}  reward over the last {last} episodes (mean ± s.e. over trials)")
+    for c in curves:
+        mean, se = _tail(c, last)
+        shape = c.config.get("shape", "?")
+        shape = shape if "\n" not in shape else "ascii"
+        spread = f" ± {se:.3f}" if np.isfinite(se) else ""
+        print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  {c.rewards.shape[0]:>6}  "
+              f"{c.rewards.shape[1]:>8}  {c.config.get('seed', '?'):>5}  {mean:+.3f}{spread}")
+    print(f"plot in {out}")
+    return curves
+
+
+def _main(args: argparse.Namespace) -> int:
+    compare(args.dirs, args.out, last=args.last, window=args.window)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``srmr compare``."""
+    p = sub.add_parser("compare", help="overlay the learning curves of results directories and print a table")
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="results directories of srmr learn or srmr run")
+    p.add_argument("--out", default="compare.png", help="the PNG to write (default: compare.png)")
+    p.add_argument("--last", type=int, default=1000, metavar="E",
+                   help="the table's reward is the mean over the last E episodes (default: 1000)")
+    p.add_argument("--window", type=int, metavar="W", help="smoothing window in episodes (default: 1%% of the longest)")
+    p.set_defaults(func=_main)
