@@ -185,9 +185,12 @@ def test_render_rebuilds_the_lattice_and_the_agreement_from_the_trace_alone(trac
     conv = convergence(trace, 3)
     assert list(conv.rounds) == [0, 1, 2] and list(conv.modules) == [CFG.n_modules] * 3
     assert conv.spread[-1] <= conv.spread[0] and conv.rms_error[-1] <= conv.rms_error[0]
-    anim, png = render(traced[2], episode=3, out=tmp_path / "ep3.gif")
+    anim, png = render(traced[2], episode=4, out=tmp_path / "ep4.gif")  # counted from 1, as metrics.csv: ep 3
     assert anim.read_bytes()[:6] == b"GIF89a" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="holds episodes 1..4"):
+        render(traced[2], episode=0)
     page, _ = render(traced[2], out=tmp_path / "last.html")
+    assert page.name == "last.html" and "episode 4, t = 0" in page.read_text()
     assert "srmr-data" in page.read_text() and "data:image/png;base64," in page.read_text()
 
 

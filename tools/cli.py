@@ -129,7 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shape", default=None, help="shape for --gait (default: 5x3) or to override the policy's")
     p.add_argument("--runs", type=int, default=10, help="test episodes (default: 10)")
     p.add_argument("--steps", type=int, default=None, metavar="T", help="timesteps per test (default: learned T)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the test runs (default: 0)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the test runs (default: 1,000,000 + the "
+                   "policy's learning seed, the test protocol of docs/RESULTS.md; 1,000,000 for --gait)")
     p.add_argument("--gif", metavar="FILE", help="write an animation of the last test run")
     p.set_defaults(func=_evaluate)
 

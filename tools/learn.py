@@ -46,12 +46,17 @@ def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None
     cfgs = [cfg.replace(seed=cfg.seed + k) for k in range(trials)]
     procs = procs or min(trials, os.cpu_count() or 1)
     bar = tqdm(total=cfg.episodes * trials, unit="ep", desc=f"learn {cfg.learner} {cfg.final_shape.name}",
-               disable=quiet, smoothing=0.05)
+               disable=quiet, smoothing=0.05, postfix="compiling the engine (numba; ~40 s on a first run, then cached)")
+
+    def progress(n: int) -> None:
+        if bar.postfix:
+            bar.set_postfix_str("", refresh=False)
+        bar.update(n)
 
     def save(k: int, result: TrainResult) -> None:
         write_result(out / "trials" / f"trial-{k:03d}" if trials > 1 else out, result)
 
-    results = run_trials(cfgs, procs=procs, theta0=theta0, frozen=frozen, progress=bar.update, on_result=save)
+    results = run_trials(cfgs, procs=procs, theta0=theta0, frozen=frozen, progress=progress, on_result=save)
     bar.close()
     rewards = np.array([r.rewards for r in results])
     if trials > 1:

@@ -61,14 +61,28 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
         tail = rewards[-min(50, len(rewards)):].mean() if len(rewards) else float("nan")
         print(f"{len(rewards)} episodes in {result.seconds:.1f} s ({result.stop_reason}); "
               f"mean reward of the last {min(50, len(rewards))}: {tail:.3f}; reference gait {gait:.3f}")
-        rejects = sum(result.world.get("rejects", {}).values()) + sum(result.world.get("module_rejects", {}).values())
-        print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; rejected messages: {rejects}")
+        print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; {rejects_line(result.world)}")
         print(f"results in {out}/ (config.json, metrics.csv, policy.npz, learning_curve.png, world.json)")
         if trace is not None:
             from .trace_cli import summary_line
 
             print(summary_line(trace))
     return result
+
+
+def rejects_line(world: dict) -> str:
+    """The run's rejected messages, and what they mean for its results."""
+    kinds: dict[str, int] = {}
+    for counts in (world.get("rejects", {}), world.get("module_rejects", {})):
+        for kind, n in counts.items():
+            kinds[kind] = kinds.get(kind, 0) + n
+    total = sum(kinds.values())
+    if not total:
+        return "rejected messages: 0 (every message received passed its checks)"
+    by_kind = ", ".join(f"{k} {n}" for k, n in kinds.items() if n)
+    return (f"rejected messages: {total} ({by_kind}); each was ignored and changed nothing. 'episode' rejects are "
+            "late messages of an episode already finished; any other kind means a foreign or broken sender: "
+            "see world.json")
 
 
 def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path) -> None:

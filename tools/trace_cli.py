@@ -62,7 +62,7 @@ def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = N
 
 def replay(path: str | Path, endpoint: str, *, connect: bool = False, rate: float = 1.0,
            keys: str | None = None, run: str | None = None, loop: bool = False, wait_for: str | None = None,
-           delay: float = 0.0):
+           start_after: float = 0.0):
     """Republish a trace with its recorded timing; prints and returns the timing report."""
     from srmr_actors.trace.replay import plan
     from srmr_actors.trace.replay import replay as replay_messages
@@ -73,7 +73,7 @@ def replay(path: str | Path, endpoint: str, *, connect: bool = False, rate: floa
           f"{'to' if connect else 'listening on'} {endpoint}")
     try:
         report = asyncio.run(replay_messages(messages, endpoint, connect=connect, rate=rate, loop=loop,
-                                             wait_for=wait_for, delay=delay))
+                                             wait_for=wait_for, delay=start_after))
     except KeyboardInterrupt:
         print("replay interrupted")
         return None
@@ -95,30 +95,35 @@ def verify(path: str | Path, actor: str = "world") -> bool:
 def render(path: str | Path, *, episode: int | None = None, out: str | Path | None = None,
            fps: float = 8.0) -> tuple[Path, Path]:
     """The lattice over one episode (GIF, or self-contained HTML by the suffix of ``out``) and the
-    episode's agreement convergence (PNG, also embedded in the HTML); returns both paths."""
+    episode's agreement convergence (PNG, also embedded in the HTML); returns both paths.
+
+    ``episode`` counts from 1, as metrics.csv's ``episode`` column does (the wire's ``ep`` + 1)."""
     from srmr_actors.files import write_atomic
     from srmr_actors.trace.render import convergence, convergence_png, episode_frames, episodes
     from world.render import gif_bytes, html_animation
 
     trace = _load(path)
     cfg = trace.config
+    seen = [ep + 1 for ep in episodes(trace)]
+    if not seen:
+        raise ValueError(f"{path} holds no episode (no observation or agreement messages)")
     if episode is None:
-        seen = episodes(trace)
-        if not seen:
-            raise ValueError(f"{path} holds no episode (no observation or agreement messages)")
         episode = seen[-1]
+    elif episode not in seen:
+        raise ValueError(f"{path} holds episodes {seen[0]}..{seen[-1]} (counted from 1, as in metrics.csv), "
+                         f"not {episode}")
     stem = Path(path).with_suffix("")
     out = Path(out) if out is not None else stem.with_name(f"{stem.name}-ep{episode}.gif")
     if out.suffix not in (".gif", ".html"):
         raise ValueError(f"render output {out}: use a .gif or .html file name")
-    frames, wrong = episode_frames(trace, episode)
+    frames, wrong = episode_frames(trace, episode - 1)
     if wrong:
         print(f"warning: the rebuilt end cells of {wrong} modules differ from their recorded reward positions")
     titles = [f"episode {episode}, t = {t}" for t in range(len(frames))]
     png_path = out.with_name(f"{out.stem}-agreement.png")
     png = b""
     if cfg.learner != "local":
-        conv = convergence(trace, episode)
+        conv = convergence(trace, episode - 1)
         png = convergence_png(conv, f"agreement on the reward, episode {episode}: {cfg.agreement}, "
                                     f"{cfg.final_shape.name}, {cfg.mode}")
         write_atomic(png_path, png)
@@ -171,7 +176,7 @@ def _replay(args: argparse.Namespace) -> int:
     if args.actor != "world":
         raise ValueError("--actor selects what --verify re-executes; add --verify")
     replay(args.file, args.endpoint, connect=args.connect, rate=args.rate, keys=args.keys, run=args.run,
-           loop=args.loop, wait_for=args.wait_for, delay=args.delay)
+           loop=args.loop, wait_for=args.wait_for, start_after=args.start_after)
     return 0
 
 
@@ -218,7 +223,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"listen here for subscribers (default: {_DEFAULT_ENDPOINT})")
     p.add_argument("--connect", action="store_true", help="connect to --endpoint instead of listening on it")
     p.add_argument("--wait-for", metavar="KEYEXPR", help="start once a liveliness token on KEYEXPR is alive")
-    p.add_argument("--delay", type=float, default=0.0, metavar="S", help="seconds to wait before the first message")
+    p.add_argument("--start-after", type=float, default=0.0, metavar="S",
+                   help="seconds to wait before the first message (default: 0; not --delay, which is the shim's "
+                        "delay distribution in run and agree)")
     p.add_argument("--verify", action="store_true", help="re-execute an actor offline against the trace's inputs "
                    "and compare its outputs message by message")
     p.add_argument("--actor", default="world", metavar="world|m/ID", help="what --verify re-executes (default: world)")
@@ -226,7 +233,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("render", help="animate the lattice of one episode, and its agreement, from a trace alone")
     p.add_argument("file", help="MCAP trace")
-    p.add_argument("--episode", type=int, metavar="E", help="episode (default: the last one in the trace)")
+    p.add_argument("--episode", type=int, metavar="E", help="episode, from 1 as in metrics.csv (default: the last "
+                   "one in the trace)")
     p.add_argument("--out", metavar="FILE", help="FILE.gif or FILE.html (default: <trace>-ep<E>.gif); the "
                    "convergence plot goes beside it as FILE-agreement.png")
     p.add_argument("--fps", type=float, default=8.0, help="frames per second (default: 8)")
