@@ -26,6 +26,7 @@ from .transport.bus import Bus, Outbox
 from .transport.codec import WORLD, Reject, RejectCounter, decode
 from .transport.config import zenoh_config
 from .transport.messages import ACT, STATS
+from .view.feed import FrameFeed
 from .waiting import wait_until
 
 __all__ = ["WorldService", "EpisodeRecord", "serve_world"]
@@ -91,6 +92,8 @@ class WorldService:
         self.acts = bus.subscribe(keys.module_wildcard(run, "act"))
         self.stats = bus.subscribe(keys.module_wildcard(run, "stats"))
         self.presence = bus.watch_liveliness(keys.alive_modules(run))
+        self.frames = FrameFeed(bus, run, self.shape.terrain)
+        """Live-view frames: built and sent only while a viewer subscribes."""
 
     # -- inputs ---------------------------------------------------------------------------------
     def _sender(self, key: str) -> int:
@@ -174,6 +177,7 @@ class WorldService:
                                          self.opts.turn_deadline):
                     missed += 1
                 lat.step(i, self._take(i))
+            self.frames.show(self.ep, t + 1, lat)
         return missed
 
     async def _snapshot(self, lat: Lattice) -> int:
@@ -187,6 +191,7 @@ class WorldService:
             for i in asked:
                 missed += i not in self.s.answers
                 lat.step(i, self._take(i))
+            self.frames.show(self.ep, t + 1, lat)
         return missed
 
     async def _free(self, lat: Lattice) -> int:
@@ -200,6 +205,7 @@ class WorldService:
             arrived, self.s.arrived = self.s.arrived, []
             for turn, i in enumerate(arrived):
                 lat.step(i, self.s.answers.pop(i, 0))
+            self.frames.show(self.ep, tick, lat)
             for turn, i in enumerate(arrived):
                 if i in self.s.alive:
                     self._ask(lat, i, tick, turn)
@@ -244,6 +250,7 @@ class WorldService:
         cfg = self.cfg
         lat = Lattice(self.shape.cells, self.shape.terrain, support=cfg.support, support_rule=cfg.support_rule)
         start = lat.positions.copy()
+        self.frames.show(self.ep, 0, lat)
         self.s.reports.clear()
         self.ctl.put({"cmd": "start", "n": self.n}, ep=self.ep, t=0)
         play = {"sequential": self._sequential, "snapshot": self._snapshot, "free": self._free}[cfg.activation]

@@ -12,7 +12,8 @@ from .flags import add_actor_flags, add_flags, config_from_args, options_from_ar
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 #: modules that add their own subcommands with ``register(sub)``; keep one idea per module
-COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.compare", "tools.experiment_cli", "tools.trace_cli")
+COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.compare", "tools.experiment_cli", "tools.trace_cli",
+                                     "tools.view_cli")
 
 
 def _learn(args: argparse.Namespace) -> int:
@@ -41,7 +42,7 @@ def _run(args: argparse.Namespace) -> int:
     from .run import run
 
     run(config_from_args(args), options_from_args(args), args.out, quiet=args.quiet, trace=args.trace,
-        force=args.force)
+        force=args.force, view=args.view, view_port=args.view_port)
     return 0
 
 
@@ -104,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh")
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
+    p.add_argument("--view", action="store_true", help="serve the live view (a page on 127.0.0.1) beside the run "
+                   "and print its address")
+    p.add_argument("--view-port", type=int, default=0, metavar="PORT", help="the live view's port (default: a free one)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     add_out_flags(p)
     p.set_defaults(func=_run)

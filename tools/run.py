@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -31,15 +32,52 @@ def check_actor_config(cfg: RunConfig) -> None:
 
 
 def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = False,
-        trace: str | Path | None = None, force: bool = False):
+        trace: str | Path | None = None, force: bool = False, view: bool = False, view_port: int = 0):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
     ``trace``: also record every message to this MCAP file (DESIGN §6) and report its gaps.
-    ``out`` is refused if it holds another run, unless ``force`` empties it.
+    ``out`` is refused if it holds another run, unless ``force`` empties it. ``view``: serve the
+    live view beside the run (on ``view_port``, 0: a free one) and print its address.
     """
     check_actor_config(cfg)
     out = claim_out(out, force)
     write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
+    with LiveView(opts, view_port) if view else contextlib.nullcontext():
+        return _run(cfg, opts, out, quiet=quiet, trace=trace)
+
+
+class LiveView:
+    """``srmr run --view``: the view server in a process of its own for the run's duration."""
+
+    def __init__(self, opts: ActorOptions, port: int, timeout: float = 30.0) -> None:
+        import multiprocessing as mp
+
+        from .view_cli import view_process
+
+        ctx = mp.get_context("spawn")
+        mine, theirs = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=view_process, args=(opts.endpoint, opts.run, port, theirs),
+                                 name="srmr-view", daemon=True)
+        self._proc.start()
+        address = mine.recv() if mine.poll(timeout) else "error: the view server did not start within 30 s"
+        if address.startswith("error"):
+            self.__exit__()
+            raise RuntimeError(f"--view: {address.removeprefix('error: ')}")
+        print(f"live view: {address} (run {opts.run}; it stops with the run)", flush=True)
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join(10)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5)
+
+
+def _run(cfg: RunConfig, opts: ActorOptions, out: Path, *, quiet: bool, trace: str | Path | None):
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
                f"({opts.procs} procs)", disable=quiet)
 

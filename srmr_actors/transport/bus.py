@@ -23,7 +23,7 @@ from .codec import WORLD, Header, encode
 from .keys import parse
 from .shim import Link, Shim
 
-__all__ = ["Bus", "Inbox", "Outbox", "Presence", "Received"]
+__all__ = ["Bus", "Inbox", "Outbox", "Presence", "Received", "WatchedOutbox"]
 
 _T = TypeVar("_T")
 
@@ -241,6 +241,41 @@ class Outbox:
         self._on_close(self)
 
 
+class WatchedOutbox:
+    """Publishes raw bytes on one key, best effort, and knows whether anyone subscribes to it; made
+    by :meth:`Bus.watched_publisher`, for data worth sending only while someone looks (live views).
+
+    ``matching`` is kept by zenoh's matching listener (a bool stored from zenoh's thread), so
+    checking it costs an attribute read: a caller builds nothing while nobody subscribes.
+    Congestion control DROP: a slow subscriber never makes the publisher wait.
+    """
+
+    def __init__(self, publisher: zenoh.Publisher, on_close: Callable[[WatchedOutbox], None]) -> None:
+        """Internal: use :meth:`Bus.watched_publisher`."""
+        self._publisher = publisher
+        self._on_close = on_close
+        self.matching = False
+        """Whether a subscriber matches the key now (as zenoh last told)."""
+        self.sent = 0
+        self._listener = publisher.declare_matching_listener(self._on_matching)
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self.matching = status.matching  # zenoh thread: a single store, nothing that could block
+
+    def put(self, payload: bytes) -> None:
+        self._publisher.put(payload)
+        self.sent += 1
+
+    def close(self) -> None:
+        """Undeclare the listener and the publisher; idempotent."""
+        if self._listener is None:
+            return
+        self._listener.undeclare()
+        self._listener = None
+        self._publisher.undeclare()
+        self._on_close(self)
+
+
 def _close_late_session(opening: asyncio.Future[zenoh.Session]) -> None:
     """A session that finished opening after its opener was cancelled must still be closed."""
     if not opening.cancelled() and opening.exception() is None:
@@ -256,7 +291,7 @@ class Bus:
         self._stack = contextlib.AsyncExitStack()
         self._session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._entities: set[Inbox[Any] | Outbox] = set()
+        self._entities: set[Inbox[Any] | Outbox | WatchedOutbox] = set()
         self._used = False
 
     async def __aenter__(self) -> Self:
@@ -326,6 +361,14 @@ class Bus:
         outbox = Outbox(
             publisher, src=src, run=run, link=link, shim=shim, loop=loop, on_close=self._entities.discard
         )
+        self._entities.add(outbox)
+        return outbox
+
+    def watched_publisher(self, key: str) -> WatchedOutbox:
+        """A best-effort raw publisher on ``key`` that knows whether anyone subscribes (see WatchedOutbox)."""
+        session, _ = self._live()
+        publisher = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+        outbox = WatchedOutbox(publisher, self._entities.discard)
         self._entities.add(outbox)
         return outbox
 

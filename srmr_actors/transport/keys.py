@@ -26,6 +26,7 @@ __all__ = [
     "parse",
     "reward",
     "stats",
+    "view_frames",
     "world_ctl",
 ]
 
@@ -116,6 +117,13 @@ def alive_world(run: str) -> str:
 def all_keys(run: str) -> str:
     """Everything of one run: what the trace recorder subscribes to."""
     return f"{_ROOT}/{check_run(run)}/**"
+
+
+def view_frames(run: str) -> str:
+    """Lattice frames for live viewers, published by the world only while one subscribes. The
+    verbatim chunk ``@view`` is matched by no wildcard, so the recorder's ``srmr/<run>/**`` does not
+    subscribe to it (and so does not make the world publish frames for every traced run)."""
+    return f"{_ROOT}/{check_run(run)}/@view/frame"
 
 
 def parse(key: str) -> tuple[str, Kind, int | None]:

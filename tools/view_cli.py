@@ -1,0 +1,86 @@
+"""``srmr view``: the live view of a running run, or a trace with a slider (docs/DESIGN.md §7)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+from pathlib import Path
+
+__all__ = ["register", "source_of", "view", "view_process"]
+
+
+def source_of(target: str | None, endpoint: str | None, run: str | None, timeout: float = 10.0):
+    """What to show: a trace file, a results directory's run (its config.json names the run id and
+    endpoint), or ``--endpoint`` with ``--run-id`` (found through the world's token when omitted)."""
+    from srmr_actors.view.server import LiveSource, TraceSource, find_run
+
+    if target is not None:
+        path = Path(target)
+        if path.suffix == ".mcap":
+            if not path.is_file():
+                raise ValueError(f"trace {path} does not exist")
+            return TraceSource(path)
+        config = path / "config.json"
+        if not config.is_file():
+            raise ValueError(f"{path} is neither a trace (.mcap) nor a results directory with config.json")
+        options = json.loads(config.read_text()).get("options") or {}
+        if "endpoint" not in options:
+            raise ValueError(f"{config} names no actor run (no options.endpoint): srmr view shows srmr run's runs")
+        endpoint, run = endpoint or options["endpoint"], run or options.get("run")
+    if endpoint is None:
+        raise ValueError("say what to show: a TRACE.mcap, a results DIR of a running srmr run, or --endpoint")
+    if run is None:
+        run = asyncio.run(find_run(endpoint, timeout))
+    return LiveSource(endpoint, run)
+
+
+def view(source, port: int = 0) -> None:
+    """Serve the page until Ctrl-C, printing its address."""
+    from srmr_actors.view.server import serve
+
+    what = f"trace {source.path}" if hasattr(source, "path") else f"run {source.run} at {source.endpoint}"
+    try:
+        asyncio.run(serve(source, port=port, on_ready=lambda url: print(f"live view of {what}: {url} (Ctrl-C stops)",
+                                                                          flush=True)))
+    except KeyboardInterrupt:
+        pass
+    except OSError as exc:
+        raise RuntimeError(f"cannot serve on 127.0.0.1:{port}: {exc.strerror or exc}") from None
+
+
+def view_process(endpoint: str, run: str, port: int, ready) -> None:
+    """A process beside ``srmr run --view``: serves the run's live view, sends its address to ``ready``."""
+    import signal
+
+    from srmr_actors.view.server import LiveSource, serve
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
+        await serve(LiveSource(endpoint, run), port=port, on_ready=ready.send, stop=stop)
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to srmr run, which stops this process
+    try:
+        asyncio.run(main())
+    except OSError as exc:
+        ready.send(f"error: cannot serve on 127.0.0.1:{port}: {exc.strerror or exc}")
+
+
+def _main(args: argparse.Namespace) -> int:
+    view(source_of(args.target, args.endpoint, args.run, args.timeout), args.port)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``srmr view``."""
+    p = sub.add_parser("view", help="a local web page showing a running run live, or a trace with a slider")
+    p.add_argument("target", nargs="?", metavar="TRACE.mcap|DIR",
+                   help="a trace file, or the results directory of a running srmr run")
+    p.add_argument("--endpoint", metavar="tcp/IP:PORT", help="the running world's endpoint")
+    p.add_argument("--run", "--run-id", dest="run", metavar="ID",
+                   help="the run id (default: the run whose world answers at --endpoint)")
+    p.add_argument("--port", type=int, default=0, help="the page's port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the world when looking up the run id (default: 10)")
+    p.set_defaults(func=_main)
