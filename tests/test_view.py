@@ -24,8 +24,9 @@ from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.codec import WORLD, Header, encode
 from srmr_actors.transport.config import free_port, zenoh_config
 from srmr_actors.view.feed import FrameFeed
-from srmr_actors.view.server import TraceSource, serve
+from srmr_actors.view.server import LiveSource, TraceSource, serve
 from srmr_actors.view.state import ViewState
+from tools.view_cli import source_of
 from world import Lattice
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -221,3 +222,18 @@ def test_the_page_shows_a_trace_with_a_slider(browser_page):
     finally:
         loop.call_soon_threadsafe(stop.set)
         server.join(30)
+
+
+async def test_srmr_view_finds_the_run_by_results_directory_endpoint_or_trace(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    (tmp_path / "config.json").write_text(json.dumps({"config": {}, "options": {"endpoint": endpoint, "run": RUN}}))
+    assert source_of(str(tmp_path), None, None) == LiveSource(endpoint, RUN)
+    assert source_of(str(OLD_TRACE), None, None) == TraceSource(OLD_TRACE)
+    for target, message in ((str(tmp_path / "none"), "neither a trace"), (None, "say what to show"),
+                            (str(tmp_path / "gone.mcap"), "does not exist")):
+        with pytest.raises(ValueError, match=message):
+            source_of(target, None, None)
+    async with Bus(zenoh_config(listen=[endpoint])) as world:
+        with world.token(keys.alive_world(RUN)):
+            found = await asyncio.to_thread(source_of, None, endpoint, None, 20.0)
+    assert found == LiveSource(endpoint, RUN)
