@@ -40,9 +40,12 @@ def view(source, port: int = 0) -> None:
     from srmr_actors.view.server import serve
 
     what = f"trace {source.path}" if hasattr(source, "path") else f"run {source.run} at {source.endpoint}"
+
+    def ready(url: str) -> None:
+        print(f"srmr view of {what}: {url} (Ctrl-C stops)", flush=True)
+
     try:
-        asyncio.run(serve(source, port=port, on_ready=lambda url: print(f"live view of {what}: {url} (Ctrl-C stops)",
-                                                                          flush=True)))
+        asyncio.run(serve(source, port=port, on_ready=ready))
     except KeyboardInterrupt:
         pass
     except OSError as exc:
