@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import json
 import time
 from pathlib import Path
@@ -235,3 +236,19 @@ def test_trace_info_labels_its_columns_and_export_runs_from_the_command_line(tmp
     out = tmp_path / "x.mcap"
     assert main(["trace", "export", str(OLD_TRACE), "--json", str(out)]) == 0
     assert f"wrote {out}: 14 JSON messages" in capsys.readouterr().out
+
+
+def test_export_can_add_the_lattice_as_images_a_generic_viewer_shows(tmp_path):
+    out = tmp_path / "old.json.mcap"
+    assert export_json(OLD_TRACE, out, lattice=True) == {"written": 14, "skipped": 0, "lattice": 3}
+    with out.open("rb") as f:
+        images = [(schema, message) for schema, channel, message in make_reader(f).iter_messages()
+                  if channel.topic == "/srmr/lattice"]
+    assert len(images) == 3 and images[0][0].name == "foxglove.CompressedImage"
+    times = [m.log_time for _, m in images]
+    assert times == sorted(times)
+    for schema, message in images:
+        doc = json.loads(message.data)
+        jsonschema.validate(doc, json.loads(schema.data))
+        assert doc["format"] == "png" and base64.b64decode(doc["data"])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert doc["timestamp"] == {"sec": times[-1] // 10**9, "nsec": times[-1] % 10**9}

@@ -114,14 +114,19 @@ def test_the_standard_mcap_reader_decodes_every_message_of_a_fresh_trace_and_the
                        **{k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in wire.body.items()}}
         jsonschema.validate(doc, json.loads(schema.data))
     out = tmp_path / "run.json.mcap"
-    assert export_json(path, out) == {"written": total, "skipped": 0}
-    seen = 0
+    frames = CFG.episodes * (CFG.steps + 1)
+    assert export_json(path, out, lattice=True) == {"written": total, "skipped": 0, "lattice": frames}
+    seen = images = 0
     with out.open("rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            assert channel.message_encoding == "json" and schema.name == f"srmr.{_kind(channel.topic)}"
+            assert channel.message_encoding == "json"
+            if channel.topic == "/srmr/lattice":
+                images += schema.name == "foxglove.CompressedImage"
+            else:
+                assert schema.name == f"srmr.{_kind(channel.topic)}"
+                seen += 1
             jsonschema.validate(json.loads(message.data), json.loads(schema.data))
-            seen += 1
-    assert seen == total
+    assert (seen, images) == (total, frames)
 
 
 def test_verify_is_identical_on_the_clean_trace(traced):

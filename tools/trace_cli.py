@@ -149,13 +149,14 @@ def info(path: str | Path) -> str:
     return text
 
 
-def export(path: str | Path, json_out: str | Path) -> dict[str, int]:
-    """``srmr trace export FILE --json OUT.mcap``: the trace with JSON-encoded channels."""
-    from srmr_actors.trace.export import export_json
+def export(path: str | Path, json_out: str | Path, *, lattice: bool = False) -> dict[str, int]:
+    """``srmr trace export FILE --json OUT.mcap [--lattice]``: the trace with JSON-encoded channels."""
+    from srmr_actors.trace.export import LATTICE_TOPIC, export_json
 
-    counts = export_json(path, json_out)
+    counts = export_json(path, json_out, lattice=lattice)
     skipped = f"; left out {counts['skipped']} payloads that are no srmr message" if counts["skipped"] else ""
-    print(f"wrote {json_out}: {counts['written']} JSON messages{skipped}")
+    images = f"; {counts['lattice']} lattice images on {LATTICE_TOPIC}" if lattice else ""
+    print(f"wrote {json_out}: {counts['written']} JSON messages{skipped}{images}")
     return counts
 
 
@@ -191,7 +192,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    export(args.file, args.json)
+    export(args.file, args.json, lattice=args.lattice)
     return 0
 
 
@@ -249,4 +250,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("file", help="MCAP trace")
     q.add_argument("--json", required=True, metavar="OUT.mcap", help="the MCAP file to write (JSON channels, "
                    "each with its JSON Schema)")
+    q.add_argument("--lattice", action="store_true", help="add the lattice of every timestep as PNG images "
+                   "(foxglove.CompressedImage on /srmr/lattice), rebuilt from the recorded actions")
     q.set_defaults(func=_export)
