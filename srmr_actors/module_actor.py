@@ -1,7 +1,9 @@
 """Module actors over Zenoh: one asyncio task per module, several hosted by one process (docs/DESIGN.md §5).
 
 A module answers the world's observations with sampled actions, and after each episode agrees with
-its lattice neighbours before its GAPS update. What it answers and how a round mixes are the
+its lattice neighbours before its GAPS update. Turns are answered on the zenoh thread that delivers
+the observation (no hand-off to the loop: a turn costs what the wire costs plus the protocol
+step); the host's lock keeps a decision from overlapping an update or a checkpoint. What it answers and how a round mixes are the
 protocol's (:class:`~.protocol.ModuleCore`, :class:`~.protocol.Agreement`); this file only moves
 messages and waits.
 """
@@ -13,6 +15,7 @@ import contextlib
 import io
 import json
 import logging
+import threading
 import time
 from pathlib import Path
 
@@ -52,7 +55,7 @@ class ModuleActor:
         self.act_out = bus.publisher(keys.act(run, mid), src=mid, run=run)
         self.agree_out = bus.publisher(keys.agree(run, mid), src=mid, run=run, shim=host.shim)
         self.stats_out = bus.publisher(keys.stats(run, mid), src=mid, run=run)
-        self.obs_in = bus.subscribe(keys.obs(run, mid))
+        self.obs_in = bus.subscribe(keys.obs(run, mid), on_thread=self._answer)
         self.reward_in = bus.subscribe(keys.reward(run, mid))
 
     @property
@@ -70,9 +73,11 @@ class ModuleActor:
             return
         self.act_out.put(act, ep=m.ep, t=m.t)
 
-    async def serve_obs(self) -> None:
-        async for rec in self.obs_in:
+    def _answer(self, rec: Received) -> bool:
+        """On zenoh's thread: the turn is answered here, never queued for the loop."""
+        with self.host.lock:
             self.on_obs(rec)
+        return True
 
     async def serve_rewards(self) -> None:
         host = self.host
@@ -80,7 +85,8 @@ class ModuleActor:
             try:
                 m = decode(rec.payload, REWARD, run=host.opts.run, senders={WORLD}, min_ep=self.ep,
                            limits={"n_modules": host.n_modules})
-                agreement = self.core.agreement(m.ep, m.body)
+                with host.lock:
+                    agreement = self.core.agreement(m.ep, m.body)
             except Reject as exc:
                 host.rejects.add(exc, rec.key)
                 continue
@@ -93,7 +99,8 @@ class ModuleActor:
             t_agree = time.perf_counter()
             await self._agree(agreement)
             self.agree_s = time.perf_counter() - t_agree
-        r_used = self.core.update(ep, reward, agreement)
+        with host.lock:
+            r_used = self.core.update(ep, reward, agreement)
         if self.ep % host.opts.checkpoint_every == 0 and self.mid == min(host.actors):
             host.checkpoint()
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1
@@ -133,6 +140,8 @@ class ModuleHost:
         self.parts_path = out / "parts" / f"modules-{ids[0]:05d}.npz"
         self.n_modules = cfg.n_modules
         self.rejects = RejectCounter(log)
+        self.lock = threading.Lock()
+        """Held while a module's learner is used: a turn answered on a zenoh thread, an update, a checkpoint."""
         rng = np.random.default_rng(shim_seed(cfg.seed, min(ids)))
         self.shim = Shim(parse_delay(opts.delay), opts.loss, rng, opts.per_link) \
             if (opts.delay != "0" or opts.loss > 0) else None
@@ -217,7 +226,8 @@ class ModuleHost:
             world.close()
 
     def checkpoint(self) -> None:
-        save_parts(self.parts_path, self)
+        with self.lock:
+            save_parts(self.parts_path, self)
 
 
 def save_parts(path: Path, host: ModuleHost) -> None:
@@ -246,7 +256,7 @@ async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
                 await host.wait_for_mesh()
                 tasks = [asyncio.create_task(c) for c in (host.serve_agree(), host.serve_ctl(), host.watch_world())]
                 for actor in host.actors.values():
-                    tasks += [asyncio.create_task(actor.serve_obs()), asyncio.create_task(actor.serve_rewards())]
+                    tasks.append(asyncio.create_task(actor.serve_rewards()))
                 host.checkpoint()  # a process killed before its first checkpoint still leaves its policies
                 for actor in host.actors.values():
                     actor.ready()

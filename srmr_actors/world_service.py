@@ -3,6 +3,12 @@
 Which module is asked what, how answers move the lattice under each activation model and what a
 reward message holds are the protocol's; this shell sends, receives, validates and waits. A
 missing answer past the deadline is a NOP; a dead module's turns are NOPs at once.
+
+Turns are played where the answers arrive: the zenoh thread that delivers the answer completing a
+batch asks the next batch itself, so a sequential turn costs no hand-off to the loop (the loop only
+watches the deadline and learns when the episode is played). ``lock`` keeps the episode's state
+consistent between that thread and the loop (deaths, deadlines). The free activation model runs
+on its wall-clock tick from the loop.
 """
 
 from __future__ import annotations
@@ -10,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import threading
 import time
 from dataclasses import dataclass
 
@@ -22,7 +29,7 @@ from .options import ActorOptions
 from .protocol import WorldEpisode, end_body, start_body, stop_body
 from .streams import world_rng
 from .transport import keys
-from .transport.bus import Bus, Outbox
+from .transport.bus import Bus, Outbox, Received
 from .transport.codec import WORLD, Reject, RejectCounter, decode
 from .transport.config import zenoh_config
 from .transport.messages import ACT, STATS
@@ -65,6 +72,13 @@ class WorldService:
         self.ep = 0
         self.playing: WorldEpisode | None = None
         """The episode whose turns are being played (None between episodes)."""
+        self.lock = threading.Lock()
+        """Held while the episode in play changes: an answer on a zenoh thread, a death, a deadline."""
+        self._batch = 0
+        """Batches asked so far in the episode in play (the deadline watch sees whether it moved)."""
+        self._batch_sent = 0.0
+        self._played: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self.alive: set[int] = set()
         self.ever_alive: set[int] = set()
         self.reports: dict[int, dict] = {}
@@ -81,7 +95,7 @@ class WorldService:
         self.ctl = bus.publisher(keys.world_ctl(run), src=WORLD, run=run)
         self.obs_out: list[Outbox] = [bus.publisher(keys.obs(run, i), src=WORLD, run=run) for i in range(self.n)]
         self.reward_out: list[Outbox] = [bus.publisher(keys.reward(run, i), src=WORLD, run=run) for i in range(self.n)]
-        self.acts = bus.subscribe(keys.module_wildcard(run, "act"))
+        self.acts = bus.subscribe(keys.module_wildcard(run, "act"), on_thread=self._on_act_thread)
         self.stats = bus.subscribe(keys.module_wildcard(run, "stats"))
         self.presence = bus.watch_liveliness(keys.alive_modules(run))
         self.frames = FrameFeed(bus, run, self.shape.terrain)
@@ -94,8 +108,8 @@ class WorldService:
             raise Reject("sender", f"key {key} names no module of this run")
         return mid
 
-    def on_act(self, key: str, payload: bytes) -> None:
-        """One answer: validated, then handed to the episode in play."""
+    def on_act(self, key: str, payload: bytes) -> bool:
+        """One answer: validated, then handed to the episode in play; whether it was taken."""
         try:
             mid = self._sender(key)
             m = decode(payload, ACT, run=self.opts.run, senders={mid}, min_ep=self.ep)
@@ -104,12 +118,27 @@ class WorldService:
             self.playing.answer(mid, m.t, m.body["a"])
         except (Reject, ValueError) as exc:
             self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), key)
-            return
-        self.changed.set()
+            return False
+        return True
 
-    async def serve_acts(self) -> None:
-        async for rec in self.acts:
-            self.on_act(rec.key, rec.payload)
+    def _on_act_thread(self, rec: Received) -> bool:
+        """On zenoh's thread: take the answer and, when it completes the batch, ask the next one."""
+        with self.lock:
+            if self.on_act(rec.key, rec.payload) and not self.playing.timed and self.playing.answered:
+                self._advance()
+        return True
+
+    def _advance(self) -> None:
+        """With the lock held: apply the batch's answers and send the next batch, or say the episode is played."""
+        episode = self.playing
+        asks = episode.next_asks()
+        if asks is None:
+            self._loop.call_soon_threadsafe(self._played.set)
+            return
+        self._batch += 1
+        self._batch_sent = time.monotonic()
+        for ask in asks:
+            self.obs_out[ask.module].put(ask.body, ep=self.ep, t=ask.t)
 
     async def serve_stats(self) -> None:
         async for rec in self.stats:
@@ -133,12 +162,16 @@ class WorldService:
             if mid is None or mid >= self.n:
                 continue
             if p.alive:
-                self.alive.add(mid)
+                with self.lock:
+                    self.alive.add(mid)
                 self.ever_alive.add(mid)
             elif mid in self.alive and not self.stopping:
-                self.alive.discard(mid)
-                if self.playing is not None:
-                    self.playing.drop(mid)
+                with self.lock:
+                    self.alive.discard(mid)
+                    if self.playing is not None:
+                        self.playing.drop(mid)
+                        if not self.playing.timed and self.playing.answered:
+                            self._advance()
                 self.deaths[mid] = {"episode": self.ep, "noticed_at": time.time()}
                 log.warning("module %d went away during episode %d", mid, self.ep)
                 if self.opts.on_death == "stop":
@@ -150,17 +183,33 @@ class WorldService:
 
     # -- turns ----------------------------------------------------------------------------------
     async def _play(self, episode: WorldEpisode) -> None:
-        """Send each batch of asks, then wait for its answers (deadline: a NOP) or, free, for the next tick."""
+        """Send the first batch; answers then drive the turns (see the module docstring) while this
+        watches the deadline: a batch unanswered past it is applied as it is (missing answers are
+        NOPs). The free model instead sends and applies batches on its wall-clock tick."""
         loop = asyncio.get_running_loop()
-        start, tick = loop.time(), 0
-        while (asks := episode.next_asks()) is not None:
-            for ask in asks:
-                self.obs_out[ask.module].put(ask.body, ep=self.ep, t=ask.t)
-            if episode.timed:
+        if episode.timed:
+            start, tick = loop.time(), 0
+            while True:
+                with self.lock:
+                    asks = episode.next_asks()
+                if asks is None:
+                    return
+                for ask in asks:
+                    self.obs_out[ask.module].put(ask.body, ep=self.ep, t=ask.t)
                 tick += 1
                 await asyncio.sleep(max(0.0, start + tick * self.opts.free_tick - loop.time()))
-            else:
-                await self._until(lambda: episode.answered, self.opts.turn_deadline)
+        self._loop, self._played = loop, asyncio.Event()
+        with self.lock:
+            self._advance()
+        while not self._played.is_set():
+            with self.lock:
+                batch, due = self._batch, self._batch_sent + self.opts.turn_deadline
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(max(0.0, due - time.monotonic())):
+                    await self._played.wait()
+            with self.lock:
+                if not self._played.is_set() and self._batch == batch:
+                    self._advance()  # the deadline passed with answers missing
 
     def warm_up(self) -> None:
         """Compile the lattice kernels on a throwaway lattice before any turn has a deadline."""
@@ -190,11 +239,13 @@ class WorldService:
         self.reports.clear()
         self.ctl.put(start_body(self.n), ep=self.ep, t=0)
         if self.agree_values is None:
-            self.playing = episode
+            with self.lock:
+                self.playing = episode
             try:
                 await self._play(episode)
             finally:
-                self.playing = None
+                with self.lock:
+                    self.playing = None
         play_s = time.perf_counter() - t0
         rewards, reward = episode.rewards(self.agree_values)
         for rw in rewards:
@@ -235,7 +286,7 @@ async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
     async with Bus(zenoh_config(listen=[opts.endpoint])) as bus:
         with bus.token(keys.alive_world(opts.run)):
             world = WorldService(cfg, opts, bus, agree_values)
-            tasks = [asyncio.create_task(c) for c in (world.serve_acts(), world.serve_stats(), world.watch_modules())]
+            tasks = [asyncio.create_task(c) for c in (world.serve_stats(), world.watch_modules())]
             reason = "finished"
             try:
                 world.warm_up()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections.abc import Container, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
@@ -393,16 +394,21 @@ def decode(
 
 
 class RejectCounter:
-    """Counts rejected messages per kind and logs the first of each kind only (DESIGN §9)."""
+    """Counts rejected messages per kind and logs the first of each kind only (DESIGN §9).
+
+    Thread-safe: receivers that validate on zenoh's threads and on the loop share one counter."""
 
     def __init__(self, logger: logging.Logger | None = None) -> None:
         self._counts: dict[RejectKind, int] = dict.fromkeys(REJECT_KINDS, 0)
         self._log = logger or logging.getLogger(__name__)
+        self._lock = threading.Lock()
 
     def add(self, reject: Reject, key: str = "") -> None:
         """Count one reject; the first of its kind is logged as a warning, later ones silently."""
-        self._counts[reject.kind] += 1
-        if self._counts[reject.kind] == 1:
+        with self._lock:
+            self._counts[reject.kind] += 1
+            first = self._counts[reject.kind] == 1
+        if first:
             self._log.warning(
                 "rejected a message on %r (%s); further %r rejects are only counted", key, reject, reject.kind
             )
