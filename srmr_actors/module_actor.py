@@ -17,6 +17,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -52,8 +53,10 @@ class ModuleActor:
         self.history: list[tuple[float, float]] = []
         """(wall time, reward estimate) before the last episode's first agreement round and after each."""
         self.agree_event = asyncio.Event()
+        self.waiting_for: Callable[[], bool] | None = None
+        """What this module's agreement waits for now (None: not waiting); checked per arriving value."""
         self.act_out = bus.publisher(keys.act(run, mid), src=mid, run=run)
-        self.agree_out = bus.publisher(keys.agree(run, mid), src=mid, run=run, shim=host.shim)
+        self.agree_out = bus.publisher(keys.agree(run, mid), src=mid, run=run, shim=host.shim, together=True)
         self.stats_out = bus.publisher(keys.stats(run, mid), src=mid, run=run)
         self.obs_in = bus.subscribe(keys.obs(run, mid), on_thread=self._answer)
         self.reward_in = bus.subscribe(keys.reward(run, mid))
@@ -157,7 +160,8 @@ class ModuleHost:
         return min(a.ep for a in self.actors.values())
 
     async def serve_agree(self) -> None:
-        """Decode each neighbour value once into the inbox, and wake the actors."""
+        """Decode each neighbour value once into the inbox, and wake the actors it completes a wait
+        for (only those: waking every module for every value costs a task switch each)."""
         run = self.opts.run
         async for rec in self.agree_in:
             try:
@@ -174,11 +178,16 @@ class ModuleHost:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
             for actor in self.actors.values():
-                actor.agree_event.set()
+                if actor.waiting_for is not None and actor.waiting_for():
+                    actor.agree_event.set()
 
-    async def wait(self, actor: ModuleActor, done) -> None:
+    async def wait(self, actor: ModuleActor, done: Callable[[], bool]) -> None:
         """Until ``done()`` holds for the inbox, or the round deadline passes."""
-        await wait_until(actor.agree_event, done, self.opts.round_deadline)
+        actor.waiting_for = done
+        try:
+            await wait_until(actor.agree_event, done, self.opts.round_deadline)
+        finally:
+            actor.waiting_for = None
 
     async def serve_ctl(self) -> None:
         async for rec in self.ctl_in:

@@ -32,8 +32,13 @@ CATEGORIES: tuple[tuple[str, str], ...] = (
     ("startup and imports", r"importlib|warm_up|_find_and_load|zenoh\.open|wait_for_mesh|wait_ready"),
 )
 _PATTERNS = [(name, re.compile(p)) for name, p in CATEGORIES]
+_INDIRECT = "zenoh's callback thread"
+"""zenoh-python runs a plain Python callable on a Python thread of its own; py-spy sees it waiting
+in native code (it cannot tell that wait from work)."""
 _ROLES = (("world", re.compile(r"world_service\.py|serve_world")),
           ("modules", re.compile(r"module_actor\.py|host_modules")))
+_PHASES = (("turn", re.compile(r"on_obs|_answer \(|on_act|_advance|_play \(|serve_acts|_sequential|_snapshot|_ask \(")),
+           ("agreement", re.compile(r"serve_agree|_agree|finish_episode|serve_rewards|_end_of_episode")))
 
 
 def _parse(path: Path) -> list[tuple[str, list[str], int]]:
@@ -50,7 +55,7 @@ def _parse(path: Path) -> list[tuple[str, list[str], int]]:
 
 
 def summarize(path: Path) -> dict[str, Counter]:
-    """Samples per role and category."""
+    """Samples per role and category, and per role, phase (turn, agreement) and category."""
     samples = _parse(path)
     role_of: dict[str, str] = {}
     for pid, frames, _ in samples:
@@ -62,8 +67,15 @@ def summarize(path: Path) -> dict[str, Counter]:
     table: dict[str, Counter] = defaultdict(Counter)
     for pid, frames, count in samples:
         role = role_of.get(pid, "launcher" if pid == root else "other")
-        category = next((name for frame in reversed(frames) for name, p in _PATTERNS if p.search(frame)), "other")
+        if frames and frames[-1].startswith("Thread.run (threading"):
+            category = _INDIRECT  # a thread inside native code only: zenoh's own callback thread
+        else:
+            category = next((name for frame in reversed(frames) for name, p in _PATTERNS if p.search(frame)), "other")
         table[role][category] += count
+        text = ";".join(frames)
+        phase = next((name for name, p in _PHASES if p.search(text)), None)
+        if phase is not None:
+            table[f"{role}, {phase}"][category] += count
     return table
 
 
@@ -72,7 +84,7 @@ def main(argv: list[str]) -> int:
         print("usage: python -m tools.profile_summary PROFILE (py-spy --format raw output)", file=sys.stderr)
         return 2
     table = summarize(Path(argv[0]))
-    for role in ("world", "modules"):
+    for role in ("world", "modules", "world, turn", "modules, turn", "modules, agreement"):
         total = sum(table[role].values())
         print(f"{role}: {total} samples")
         for name, n in table[role].most_common():

@@ -183,6 +183,27 @@ class Inbox(Generic[_T]):
         self._on_close(self)
 
 
+class _Together:
+    """Sends the puts that outboxes made on the loop thread during one loop iteration back to back,
+    at its end. Each put wakes zenoh's transmit thread unless it is still awake from the last one;
+    a process's modules sending their round values one task switch apart pay a wake each, sent
+    together they pay about one."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._items: list[tuple[Outbox, bytes]] = []
+
+    def add(self, outbox: Outbox, payload: bytes) -> None:
+        if not self._items:
+            self._loop.call_soon(self.flush)
+        self._items.append((outbox, payload))
+
+    def flush(self) -> None:
+        items, self._items = self._items, []
+        for outbox, payload in items:
+            outbox._send_now(payload)
+
+
 class Outbox:
     """Publishes one key for one sender, filling the header; made by :meth:`Bus.publisher`.
 
@@ -194,6 +215,9 @@ class Outbox:
     full transmit queue makes :meth:`put` wait (back-pressure on the loop) rather than lose data.
     :meth:`put` may be called from a zenoh thread too (a turn answered in its callback): seq and
     send happen under a lock, and a shim delay is then scheduled on the loop thread-safely.
+    An outbox made with ``together`` sends what it is given on the loop thread at the end of the
+    loop's iteration, beside the other such outboxes' messages (see :class:`_Together`); its
+    :attr:`sent` counts a message once it is handed to zenoh.
     """
 
     def __init__(
@@ -206,8 +230,10 @@ class Outbox:
         shim: Shim | None,
         loop: asyncio.AbstractEventLoop,
         on_close: Callable[[Outbox], None],
+        together: _Together | None = None,
     ) -> None:
         """Internal: use :meth:`Bus.publisher`."""
+        self._together = together
         self._publisher = publisher
         self._key = str(publisher.key_expr)
         self._encoder = Encoder(run, src)
@@ -263,8 +289,18 @@ class Outbox:
         return seq
 
     def _send(self, payload: bytes) -> None:
-        self._publisher.put(payload)
-        self._sent += 1
+        if self._together is not None and threading.get_ident() == self._loop_thread:
+            self._together.add(self, payload)
+        else:
+            self._send_now(payload)
+
+    def _send_now(self, payload: bytes) -> None:
+        with self._lock:
+            if self._closed:  # only a message still waiting to go out together can come late
+                self._dropped += 1
+                return
+            self._publisher.put(payload)
+            self._sent += 1
 
     def _send_later(self, delay: float, payload: bytes) -> None:
         if self._closed:  # closed while the hand-off from a zenoh thread was on its way
@@ -280,7 +316,10 @@ class Outbox:
         self._pending.add(handle)
 
     def close(self) -> None:
-        """Cancel messages still in their shim delay (lost, as at a crash) and undeclare; idempotent."""
+        """Send what waits to go out together, cancel messages still in their shim delay (lost, as at
+        a crash) and undeclare; idempotent."""
+        if self._together is not None and not self._closed:
+            self._together.flush()
         with self._lock:
             if self._closed:
                 return
@@ -344,6 +383,7 @@ class Bus:
         self._session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._handoff: _Handoff | None = None
+        self._together: _Together | None = None
         self._entities: set[Inbox[Any] | Outbox | WatchedOutbox] = set()
         self._used = False
 
@@ -353,6 +393,7 @@ class Bus:
         self._used = True
         self._loop = asyncio.get_running_loop()
         self._handoff = _Handoff(self._loop)
+        self._together = _Together(self._loop)
         opening = asyncio.ensure_future(asyncio.to_thread(zenoh.open, self._config))
         try:
             session = await asyncio.shield(opening)
@@ -426,11 +467,15 @@ class Bus:
         self._entities.add(inbox)
         return inbox
 
-    def publisher(self, key: str, *, src: int, run: str, shim: Shim | None = None) -> Outbox:
+    def publisher(
+        self, key: str, *, src: int, run: str, shim: Shim | None = None, together: bool = False
+    ) -> Outbox:
         """An outbox for sender ``src`` on ``key``, a key of run ``run`` (see keys.py).
 
         The shim link is (src, the key's module id, or WORLD for world keys): each (sender, key)
         pair draws its own fate. On a key several neighbours subscribe to, they all share it.
+        ``together``: messages put on the loop go out at the end of its iteration, back to back
+        with the other such outboxes' (for traffic several actors of a process send at once).
         """
         session, loop = self._live()
         key_run, kind, mid = parse(key)
@@ -441,7 +486,8 @@ class Bus:
         publisher = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
         link = (src, WORLD if mid is None else mid)
         outbox = Outbox(
-            publisher, src=src, run=run, link=link, shim=shim, loop=loop, on_close=self._entities.discard
+            publisher, src=src, run=run, link=link, shim=shim, loop=loop, on_close=self._entities.discard,
+            together=self._together if together else None,
         )
         self._entities.add(outbox)
         return outbox
