@@ -49,7 +49,7 @@ def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None
                disable=quiet, smoothing=0.05, postfix="compiling the engine (numba; ~40 s on a first run, then cached)")
 
     def progress(n: int) -> None:
-        if bar.postfix:
+        if getattr(bar, "postfix", None):  # a disabled (--quiet) bar has none
             bar.set_postfix_str("", refresh=False)
         bar.update(n)
 
