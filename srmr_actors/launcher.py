@@ -23,7 +23,7 @@ import numpy as np
 from .config import RunConfig
 from .options import ActorOptions
 
-__all__ = ["ActorRun", "run_actors", "split_ids", "world_process", "modules_process", "merge_parts",
+__all__ = ["ActorRun", "run_actors", "collect", "split_ids", "world_process", "modules_process", "merge_parts",
            "agreement_history", "learn_over_zenoh"]
 
 log = logging.getLogger("srmr.launcher")
@@ -94,8 +94,9 @@ def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[fl
         (out_dir / "world.error").write_text(f"{type(exc).__name__}: {exc}\n")
 
 
-def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str) -> None:
-    """Process entry: host module actors ``ids`` until the world stops."""
+def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str) -> str | None:
+    """Process entry: host module actors ``ids`` until the world stops; what went wrong, if anything
+    (a timeout), for ``srmr modules`` to exit non-zero with (the launcher learns it from the world)."""
     _quiet_interrupts()
     from .module_actor import host_modules
 
@@ -108,8 +109,11 @@ def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str) -> 
 
     try:
         asyncio.run(main())
-    except (asyncio.CancelledError, TimeoutError):
+    except asyncio.CancelledError:
         pass
+    except TimeoutError as exc:
+        return str(exc)
+    return None
 
 
 def merge_parts(out: Path, n: int) -> tuple[np.ndarray, dict[str, int], dict[int, int]]:
@@ -147,10 +151,10 @@ async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], Non
     from .transport import keys
     from .transport.bus import Bus
     from .transport.codec import WORLD, Reject, decode
-    from .transport.config import zenoh_config
+    from .network import session_config
     from .transport.messages import CTL
 
-    async with Bus(zenoh_config(connect=[opts.endpoint])) as bus:
+    async with Bus(session_config(opts, "recorder")) as bus:
         inbox = bus.subscribe(keys.world_ctl(opts.run))
         while not stop.is_set():
             try:
@@ -237,7 +241,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     seconds = time.perf_counter() - t0
     if interrupted:
         raise KeyboardInterrupt
-    return _collect(cfg, out, seconds, killed)
+    return collect(cfg, out, seconds, killed)
 
 
 async def _supervise(opts, world, mods, on_end, kill_after, killed: dict) -> None:
@@ -259,7 +263,9 @@ async def _supervise(opts, world, mods, on_end, kill_after, killed: dict) -> Non
         await asyncio.gather(watcher, return_exceptions=True)
 
 
-def _collect(cfg: RunConfig, out: Path, seconds: float, extra: dict) -> ActorRun:
+def collect(cfg: RunConfig, out: Path, seconds: float | None = None, extra: dict | None = None) -> ActorRun:
+    """Merge out/parts/ into out/policy.npz and the modules' counts into world.json; ``seconds``
+    defaults to the sum of the episodes' wall times."""
     from .files import write_json
     from .policy import save_policy
 
@@ -273,11 +279,14 @@ def _collect(cfg: RunConfig, out: Path, seconds: float, extra: dict) -> ActorRun
         save_policy(out / "policy.npz", theta, cfg)
         world["module_rejects"] = module_rejects
         world["policy_episodes"] = episodes
-    world.update(extra)
+    world.update(extra or {})
     if world:
         write_json(out / "world.json", world)
     rewards = np.loadtxt(out / "metrics.csv", delimiter=",", skiprows=1, usecols=1, ndmin=1) \
         if (out / "metrics.csv").exists() else np.array([])
+    if seconds is None:
+        seconds = float(np.loadtxt(out / "metrics.csv", delimiter=",", skiprows=1, usecols=3, ndmin=1).sum()) \
+            if (out / "metrics.csv").exists() else 0.0
     return ActorRun(out, theta, rewards, world.get("stop_reason", ""), world, seconds)
 
 

@@ -24,12 +24,12 @@ from .agreement import algorithm_code
 from .config import RunConfig
 from .files import write_atomic
 from .learner import AgreementState, ModuleLearner, RobustPushSum, warm_up
+from .network import session_config
 from .options import ActorOptions
 from .streams import shim_seed
 from .transport import keys
 from .transport.bus import Bus, Received
 from .transport.codec import WORLD, Reject, RejectCounter, decode
-from .transport.config import zenoh_config
 from .transport.messages import AGREE, CTL, OBS, REWARD
 from .transport.shim import Shim, parse_delay
 from .waiting import wait_until
@@ -352,7 +352,7 @@ def save_parts(path: Path, host: ModuleHost) -> None:
 
 async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: Path) -> str:
     """Run the module actors ``ids`` until the world stops; their policies go to out/parts/."""
-    async with Bus(zenoh_config(connect=[opts.endpoint])) as bus:
+    async with Bus(session_config(opts, ids)) as bus:
         with contextlib.ExitStack() as tokens:
             warm_up(cfg)
             host = ModuleHost(cfg, opts, ids, bus, out)

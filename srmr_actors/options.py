@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, replace
 
+from .transport.config import check_endpoints
 from .transport.keys import check_run
 from .transport.shim import parse_delay
 
@@ -20,7 +21,15 @@ class ActorOptions:
     run: str = "srmr"
     """Run id: every key lives under srmr/<run>/."""
     endpoint: str = "tcp/127.0.0.1:7447"
-    """Where the world service listens; module processes connect to it."""
+    """Where the world service listens; module processes connect to it (``srmr router``: where it listens)."""
+    listen: str = ""
+    """Where this process listens for the others (module processes: loopback, any port, if empty)."""
+    router: str = ""
+    """A router's endpoint: every process connects there only (a star) instead of meshing directly."""
+    tls: str = ""
+    """Directory of the run's certificates (srmr certs): TLS with mutual authentication and access control."""
+    zenoh_config: str = ""
+    """The user's own Zenoh config file (JSON5), laid under ours."""
     procs: int = 2
     """Module processes (module actors are spread over them as asyncio tasks)."""
     turn_deadline: float = 2.0
@@ -46,6 +55,9 @@ class ActorOptions:
 
     def __post_init__(self) -> None:
         check_run(self.run)
+        for name in ("endpoint", "listen", "router"):
+            if getattr(self, name):
+                check_endpoints(name, [getattr(self, name)], tls=bool(self.tls))
         parse_delay(self.delay)
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"loss {self.loss}: a probability in [0, 1)")

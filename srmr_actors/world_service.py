@@ -19,12 +19,12 @@ import numpy as np
 from world import Lattice, turn_order
 
 from .config import RunConfig
+from .network import session_config
 from .options import ActorOptions
 from .streams import world_rng
 from .transport import keys
 from .transport.bus import Bus, Outbox
 from .transport.codec import WORLD, Reject, RejectCounter, decode
-from .transport.config import zenoh_config
 from .transport.messages import ACT, STATS
 from .waiting import wait_until
 
@@ -280,8 +280,9 @@ class WorldService:
 
 async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
                       agree_values: np.ndarray | None = None) -> WorldService:
-    """Listen on opts.endpoint, wait for every module, play cfg.episodes episodes, then stop them."""
-    async with Bus(zenoh_config(listen=[opts.endpoint])) as bus:
+    """Join the run (listening on opts.endpoint, or through opts.router), wait for every module, play
+    cfg.episodes episodes, then stop them."""
+    async with Bus(session_config(opts, "world")) as bus:
         with bus.token(keys.alive_world(opts.run)):
             world = WorldService(cfg, opts, bus, agree_values)
             tasks = [asyncio.create_task(c) for c in (world.serve_acts(), world.serve_stats(), world.watch_modules())]

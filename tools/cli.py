@@ -6,7 +6,9 @@ import argparse
 import importlib
 import sys
 
-from .flags import add_actor_flags, add_flags, config_from_args, options_from_args
+from srmr_actors.options import ActorOptions
+
+from .flags import ACTOR_FLAGS, add_actor_flags, add_flags, config_from_args, options_from_args
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
@@ -60,10 +62,25 @@ def _modules(args: argparse.Namespace) -> int:
 def _router(args: argparse.Namespace) -> int:
     from .run import router
 
-    router(args.endpoint)
+    router(options_from_args(args))
     return 0
 
 
+def _merge(args: argparse.Namespace) -> int:
+    from .run import merge
+
+    merge(args.out, args.parts)
+    return 0
+
+
+def _certs(args: argparse.Namespace) -> int:
+    from .certs import certs
+
+    certs(args.dir, shape=args.shape, procs=args.procs, ids=args.ids, sans=args.san, days=args.days)
+    return 0
+
+
+_NETWORK = ("listen", "router", "tls", "zenoh_config")
 _ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "mode", "staleness", "agree_time",
               "agree_eps", "activation", "alpha",
               "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "seed")
@@ -98,26 +115,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_learn)
 
-    p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh")
+    p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh",
+                   tuple(f for f in ACTOR_FLAGS if f not in ("listen", "router")))
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_run)
 
     p = _actor_job(sub, "world", "the world service alone (module processes started with srmr modules)",
-                   ("run", "endpoint", "turn_deadline", "barrier_deadline", "startup_timeout", "on_death"))
+                   ("run", "endpoint", *_NETWORK, "procs", "turn_deadline", "barrier_deadline", "startup_timeout",
+                    "on_death"))
     p.add_argument("--out", default="results/world", help="results directory (default: results/world)")
     p.set_defaults(func=_world)
 
     p = _actor_job(sub, "modules", "host some module actors, connecting to a world service",
-                   ("run", "endpoint", "round_deadline", "startup_timeout", "delay", "loss", "per_link"))
+                   ("run", "endpoint", *_NETWORK, "round_deadline", "startup_timeout", "delay", "loss",
+                    "per_link"))
     p.add_argument("--ids", required=True, help="module ids to host, e.g. 0-7 or 0,2,4")
     p.add_argument("--out", default="results/world", help="where the policies go (parts/; default: results/world)")
     p.set_defaults(func=_modules)
 
     p = sub.add_parser("router", help="a bare Zenoh router for runs spread over several hosts")
-    add_actor_flags(p, ("endpoint",))
+    add_actor_flags(p, ("run", "tls", "zenoh_config"))
+    p.add_argument("--endpoint", default=ActorOptions().endpoint, metavar="tcp/IP:PORT",
+                   help=f"where the router listens: the others' --router (default: {ActorOptions().endpoint})")
     p.set_defaults(func=_router)
+
+    p = sub.add_parser("merge", help="finish a hand-started run: merge the module processes' policies into "
+                       "the world's results directory")
+    p.add_argument("out", help="the results directory srmr world wrote")
+    p.add_argument("parts", nargs="*", help="other --out directories of srmr modules (default: OUT alone)")
+    p.set_defaults(func=_merge)
+
+    p = sub.add_parser("certs", help="a run CA and a certificate per role, for --tls")
+    p.add_argument("dir", help="new directory for the certificates")
+    add_flags(p, ("shape",))
+    add_actor_flags(p, ("procs",))
+    p.add_argument("--ids", action="append", metavar="IDS",
+                   help="module ids of one process, e.g. 0-7; repeat per process (instead of --shape/--procs)")
+    p.add_argument("--san", action="append", default=[], metavar="ADDR",
+                   help="an address the processes use (IP or host name), put in every certificate; repeat")
+    p.add_argument("--days", type=int, default=30, help="validity in days (default: 30)")
+    p.set_defaults(func=_certs)
 
     p = sub.add_parser("evaluate", help="test a saved policy (or the reference gait): displacement, stuck runs")
     p.add_argument("policy", nargs="?", help="policy.npz (omit with --gait)")
@@ -146,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, RuntimeError, TimeoutError) as exc:
+    except (ValueError, RuntimeError, TimeoutError, OSError) as exc:
         parser.exit(2, f"srmr {args.command}: error: {exc}\n")
     except KeyboardInterrupt:
         print(f"srmr {args.command}: interrupted", file=sys.stderr)

@@ -11,7 +11,7 @@ from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, Ru
 from srmr_actors.options import ON_DEATH, ActorOptions
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
-__all__ = ["add_flags", "config_from_args", "RUN_FLAGS", "add_actor_flags", "options_from_args"]
+__all__ = ["add_flags", "config_from_args", "RUN_FLAGS", "ACTOR_FLAGS", "add_actor_flags", "options_from_args"]
 
 _FIELD_DOCS = {f.name: f for f in fields(RunConfig)}
 
@@ -69,6 +69,12 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 _ACTOR_FLAGS: dict[str, dict] = {
     "run": dict(flag="--run-id", metavar="ID", help="run id: keys live under srmr/<ID>/"),
     "endpoint": dict(metavar="tcp/IP:PORT", help="where the world service listens"),
+    "listen": dict(metavar="tcp/IP:PORT", help="where this process listens for the others (across hosts: an "
+                   "address they can reach; port 0 picks one)"),
+    "router": dict(metavar="tcp/IP:PORT", help="connect only to this srmr router (a star) instead of meshing"),
+    "tls": dict(metavar="DIR", help="the run's certificates from srmr certs: every link TLS with mutual "
+                "authentication, each process confined to its own keys"),
+    "zenoh_config": dict(metavar="FILE", help="your own Zenoh config (JSON5), laid under srmr's settings"),
     "procs": dict(type=int, metavar="P", help="module processes"),
     "turn_deadline": dict(type=float, metavar="S", help="seconds before a missing action becomes a NOP"),
     "round_deadline": dict(type=float, metavar="S", help="seconds a module waits per agreement round"),
@@ -81,7 +87,10 @@ _ACTOR_FLAGS: dict[str, dict] = {
 }
 
 
-def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = tuple(_ACTOR_FLAGS),
+ACTOR_FLAGS = tuple(_ACTOR_FLAGS)
+
+
+def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = ACTOR_FLAGS,
                     **defaults: object) -> None:
     """Add the named ActorOptions flags."""
     base = ActorOptions()
@@ -89,7 +98,7 @@ def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = tu
         spec = dict(_ACTOR_FLAGS[name])
         flag = spec.pop("flag", "--" + name.replace("_", "-"))
         default = defaults.get(name, getattr(base, name))
-        spec["help"] = f"{spec['help']} (default: {default})"
+        spec["help"] = f"{spec['help']} (default: {default if default != '' else '-'})"
         parser.add_argument(flag, dest=name, default=default, **spec)
 
 

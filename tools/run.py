@@ -10,7 +10,7 @@ from tqdm import tqdm
 
 from srmr_actors.config import RunConfig
 from srmr_actors.evaluate import evaluate_gait
-from srmr_actors.launcher import run_actors
+from srmr_actors.launcher import ActorRun, collect, run_actors
 from srmr_actors.options import ActorOptions
 
 from .results import plot_curves, write_config
@@ -50,6 +50,12 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
         result = run_actors(cfg, opts, out, on_end=on_end, trace=trace)
     finally:
         bar.close()
+    _finish(cfg, out, result, quiet=quiet, trace=trace)
+    return result
+
+
+def _finish(cfg: RunConfig, out: Path, result: ActorRun, *, quiet: bool, trace: str | Path | None = None) -> None:
+    """The learning curve and the summary lines of a finished actor run."""
     rewards = np.atleast_1d(result.rewards)
     gait = evaluate_gait(cfg, runs=10, seed=cfg.seed).mean
     if len(rewards):
@@ -67,16 +73,50 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
             from .trace_cli import summary_line
 
             print(summary_line(trace))
-    return result
 
 
 def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path) -> None:
-    """The world service alone, for runs whose module processes are started by hand."""
+    """The world service alone, for runs whose module processes are started by hand; ``srmr merge OUT``
+    then completes OUT as ``srmr run`` would have."""
     from srmr_actors.launcher import world_process
 
     check_actor_config(cfg)
-    Path(out).mkdir(parents=True, exist_ok=True)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in (out / "parts").glob("*.npz") if (out / "parts").exists() else ():
+        stale.unlink()
+    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
     world_process(cfg.to_json(), opts.to_json(), str(out))
+    if (out / "world.error").exists():
+        raise RuntimeError(f"the world service failed: {(out / 'world.error').read_text().strip()}")
+
+
+def merge(out: str | Path, parts: list[str] | None = None) -> ActorRun:
+    """Complete a hand-started run's results directory: copy the module processes' parts/ from
+    ``parts`` (their --out directories, e.g. fetched from other hosts) into ``out``, merge them into
+    policy.npz and plot, as ``srmr run`` does."""
+    import json
+    import shutil
+
+    out = Path(out)
+    try:
+        saved = json.loads((out / "config.json").read_text())
+        cfg = RunConfig.from_dict(saved["config"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{out} is not a results directory srmr world wrote (config.json: {exc})") from None
+    if not (out / "metrics.csv").exists():
+        raise ValueError(f"{out} has no metrics.csv: run srmr world --out {out} first")
+    for directory in map(Path, parts or []):
+        found = sorted((directory / "parts").glob("modules-*.npz"))
+        if not found:
+            raise ValueError(f"{directory} has no parts/modules-*.npz: give srmr modules' --out directories")
+        if directory.resolve() != out.resolve():
+            (out / "parts").mkdir(exist_ok=True)
+            for part in found:
+                shutil.copy2(part, out / "parts" / part.name)
+    result = collect(cfg, out)
+    _finish(cfg, out, result, quiet=False)
+    return result
 
 
 def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path) -> None:
@@ -86,7 +126,9 @@ def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | 
     bad = [i for i in ids if not 0 <= i < cfg.n_modules]
     if bad:
         raise ValueError(f"module ids {bad} are outside 0..{cfg.n_modules - 1} for shape {cfg.final_shape.name}")
-    modules_process(cfg.to_json(), opts.to_json(), ids, str(out))
+    error = modules_process(cfg.to_json(), opts.to_json(), ids, str(out))
+    if error:
+        raise TimeoutError(error)
 
 
 def parse_ids(text: str) -> list[int]:
@@ -100,9 +142,12 @@ def parse_ids(text: str) -> list[int]:
     return sorted(set(ids))
 
 
-def router(endpoint: str) -> None:
+def router(opts: ActorOptions) -> None:
     """A bare Zenoh router for runs spread over several hosts; runs until interrupted."""
+    from srmr_actors.network import router_session_config
     from srmr_actors.transport.router import serve_router
 
-    print(f"zenoh router listening on {endpoint}; Ctrl-C stops it")
-    asyncio.run(serve_router(endpoint))
+    config = router_session_config(opts)
+    print(f"zenoh router listening on {config.get_json('listen/endpoints')}"
+          f"{' (TLS, run ' + opts.run + ')' if opts.tls else ''}; Ctrl-C stops it", flush=True)
+    asyncio.run(serve_router(config))

@@ -4,18 +4,32 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import logging
 import re
 import socket
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "free_port", "zenoh_config"]
+__all__ = ["DEFAULT_LISTEN", "Tls", "free_port", "zenoh_config", "check_endpoints", "as_tls"]
+
+log = logging.getLogger("srmr.transport")
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 """Listen endpoint of a peer given none: loopback, any free port. Peers need one to mesh."""
 
-_ENDPOINT = re.compile(r"tcp/(?:(?P<ip4>[0-9.]+)|\[(?P<ip6>[0-9A-Fa-f:.]+)\]):(?P<port>[0-9]{1,5})")
+_ENDPOINT = re.compile(r"(?P<proto>tcp|tls)/(?:(?P<ip4>[0-9.]+)|\[(?P<ip6>[0-9A-Fa-f:.]+)\]):(?P<port>[0-9]{1,5})")
+
+
+@dataclass(frozen=True)
+class Tls:
+    """This process's side of mutual TLS: the run CA it trusts and the certificate it shows."""
+
+    ca: Path
+    cert: Path
+    key: Path
 
 
 def _is_ip(text: str) -> bool:
@@ -26,10 +40,11 @@ def _is_ip(text: str) -> bool:
     return True
 
 
-def _check_endpoints(role: str, endpoints: Sequence[str]) -> list[str]:
+def check_endpoints(role: str, endpoints: Sequence[str], *, tls: bool = False) -> list[str]:
+    """Explicit ``tcp/IP:PORT`` endpoints (``tls/IP:PORT`` too when ``tls``); ValueError otherwise."""
     if isinstance(endpoints, str):
         raise TypeError(f"{role} must be a list of endpoints, not the str {endpoints!r}")
-    least = 1 if role == "connect" else 0
+    least = 1 if role in ("connect", "router") else 0
     for endpoint in endpoints:
         match = _ENDPOINT.fullmatch(endpoint) if isinstance(endpoint, str) else None
         if (
@@ -41,14 +56,32 @@ def _check_endpoints(role: str, endpoints: Sequence[str]) -> list[str]:
                 f"{role} endpoint {endpoint!r} is invalid; use an explicit tcp/IP:PORT such as "
                 f"tcp/127.0.0.1:7447 (PORT {least}..65535, IPv6 as tcp/[::1]:PORT)"
             )
+        if match["proto"] == "tls" and not tls:
+            raise ValueError(f"{role} endpoint {endpoint!r} is a TLS endpoint: give the run's certificates "
+                             "with --tls DIR")
     return list(endpoints)
 
 
-def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
-    """A peer-mode config with multicast scouting off and only the given TCP endpoints.
+def as_tls(endpoint: str) -> str:
+    """``tcp/IP:PORT`` -> ``tls/IP:PORT``: with ``--tls`` every link is TLS, whatever it was written as."""
+    return "tls/" + endpoint.removeprefix("tcp/").removeprefix("tls/")
 
-    What zenoh 1.10 needs for modules that only ``connect`` to the world to reach each other
-    (checked with three processes: world listening on tcp/127.0.0.1:P, modules A and B connecting):
+
+def _user_config(path: str | Path) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(str(path))
+    except (zenoh.ZError, OSError, ValueError) as exc:
+        raise ValueError(f"zenoh config {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+
+
+def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mesh: bool = True,
+                 mode: str = "peer", tls: Tls | None = None, access: Mapping | None = None,
+                 base: str | Path | None = None) -> zenoh.Config:
+    """A config with multicast scouting off and only the given endpoints.
+
+    ``mesh`` (peers that reach each other directly): what zenoh 1.10 needs for modules that only
+    ``connect`` to the world to reach each other (checked with three processes: world listening on
+    tcp/127.0.0.1:P, modules A and B connecting):
 
     - Peers do not forward data, subscriptions or liveliness tokens for other peers: in zenoh 1.x
       ``routing/peer/mode`` ("linkstate") no longer exists, so a star around the world carries
@@ -59,25 +92,60 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zen
       publications never reach it; with gossip disabled they do not either. Zenoh's own default
       listen endpoint, ``tcp/[::]:0``, works but opens every interface.
 
-    So this helper always enables one-hop gossip with peer autoconnect, and a peer given no listen
-    endpoint listens on loopback, port 0 (:data:`DEFAULT_LISTEN`). The mesh forms asynchronously, a
-    few ms after ``open``; until A's session to B exists, A's publications are not delivered to B
-    (zenoh keeps no history), so wait for the peer's liveliness token before relying on it.
-    Raises ValueError for an endpoint that is not ``tcp/IP:PORT``.
+    So with ``mesh`` this helper enables one-hop gossip with peer autoconnect, and a peer given no
+    listen endpoint listens on loopback, port 0 (:data:`DEFAULT_LISTEN`). The mesh forms
+    asynchronously, a few ms after ``open``; until A's session to B exists, A's publications are not
+    delivered to B (zenoh keeps no history), so wait for the peer's liveliness token before relying
+    on it. Without ``mesh`` (a star through ``srmr router``: the router forwards everything), gossip
+    is off and the process listens only where told.
+
+    ``tls``: every endpoint becomes ``tls/`` and links need a certificate from the same CA, both
+    ways (mutual TLS; the peer's address must be among its certificate's SANs). ``access``: a Zenoh
+    ``access_control`` section (access.py). ``base``: the user's own Zenoh config file (JSON5); ours
+    is laid over it, and each of its settings that ours replace is logged as a warning.
+    Raises ValueError for an endpoint that is not ``tcp/IP:PORT`` or ``tls/IP:PORT`` (with ``tls``).
     """
-    listen_endpoints = _check_endpoints("listen", listen) or [DEFAULT_LISTEN]
-    connect_endpoints = _check_endpoints("connect", connect)
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps("peer"))
-    config.insert_json5("listen/endpoints", json.dumps(listen_endpoints))
-    config.insert_json5("connect/endpoints", json.dumps(connect_endpoints))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("scouting/gossip/enabled", "true")
-    config.insert_json5("scouting/gossip/multihop", "false")
-    config.insert_json5("scouting/gossip/autoconnect", json.dumps({"router": [], "peer": ["router", "peer"]}))
-    # A process started before the world listens keeps retrying, briefly apart: runs start in ~0.1 s.
-    config.insert_json5("connect/retry", json.dumps({"period_init_ms": 50, "period_max_ms": 500,
-                                                     "period_increase_factor": 2}))
+    listen_endpoints = check_endpoints("listen", listen, tls=tls is not None)
+    connect_endpoints = check_endpoints("connect", connect, tls=tls is not None)
+    if mesh and not listen_endpoints and mode == "peer":
+        listen_endpoints = [DEFAULT_LISTEN]
+    if tls is not None:
+        listen_endpoints = [as_tls(e) for e in listen_endpoints]
+        connect_endpoints = [as_tls(e) for e in connect_endpoints]
+    ours: dict[str, object] = {
+        "mode": mode,
+        "listen/endpoints": listen_endpoints,
+        "connect/endpoints": connect_endpoints,
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": mesh,
+        # A process started before the world listens keeps retrying, briefly apart: runs start in ~0.1 s.
+        "connect/retry": {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 2},
+    }
+    if mesh:
+        ours["scouting/gossip/multihop"] = False
+        ours["scouting/gossip/autoconnect"] = {"router": [], "peer": ["router", "peer"]}
+    if tls is not None:
+        ours.update({
+            "transport/link/tls/root_ca_certificate": str(tls.ca),
+            "transport/link/tls/listen_certificate": str(tls.cert),
+            "transport/link/tls/listen_private_key": str(tls.key),
+            "transport/link/tls/connect_certificate": str(tls.cert),
+            "transport/link/tls/connect_private_key": str(tls.key),
+            "transport/link/tls/enable_mtls": True,
+            "transport/link/tls/verify_name_on_connect": True,
+            "transport/link/protocols": ["tls"],
+        })
+    if access is not None:
+        ours["access_control"] = dict(access)
+    config = zenoh.Config() if base is None else _user_config(base)
+    defaults = zenoh.Config() if base is not None else None
+    for key, value in ours.items():
+        if defaults is not None:
+            theirs = json.loads(config.get_json(key))
+            if theirs != value and theirs != json.loads(defaults.get_json(key)):
+                log.warning("zenoh config %s sets %s to %s; srmr uses %s", base, key,
+                            json.dumps(theirs), json.dumps(value))
+        config.insert_json5(key, json.dumps(value))
     return config
 
 

@@ -1,0 +1,65 @@
+"""How one process of an actor run joins it: endpoints by topology and role, TLS identity, access control.
+
+Two topologies (DESIGN §5, docs/DEPLOY.md):
+
+- **mesh** (no ``router``): the world listens on ``endpoint``; every other process connects to it
+  and listens on ``listen`` (default: loopback, any port), where the others reach it directly
+  once the world has gossiped its address. Across hosts, ``listen`` must be an address the other
+  hosts can reach.
+- **star** (``router`` given): every process, the world included, connects to the router and
+  nothing else; the router forwards everything. ``listen`` is then optional.
+
+With ``tls`` (a directory ``srmr certs`` made) every link is TLS with mutual authentication, the
+process shows its role's certificate, and every process applies the run's access control
+(transport/acl.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import zenoh
+
+from .options import ActorOptions
+from .transport.acl import access_control
+from .transport.certs import Role, RunCerts, load_certs
+from .transport.config import Tls, zenoh_config
+
+__all__ = ["session_config", "router_session_config", "role_of"]
+
+Who = str | Sequence[int]
+"""A service role's name (``world``, ``recorder``, ``replay``) or the module ids a process hosts."""
+
+
+def role_of(certs: RunCerts, who: Who) -> Role:
+    return certs.role(who) if isinstance(who, str) else certs.modules_role(who)
+
+
+def _security(opts: ActorOptions, who: Who) -> dict:
+    if not opts.tls:
+        return {}
+    certs = load_certs(opts.tls)
+    cert, key = certs.files(role_of(certs, who))
+    return {"tls": Tls(certs.ca, cert, key), "access": access_control(certs, opts.run)}
+
+
+def session_config(opts: ActorOptions, who: Who, *, listen: str = "") -> zenoh.Config:
+    """The Zenoh config of ``who``'s session in the run ``opts`` describes.
+
+    ``listen``: an extra endpoint of this session (the recorder's, for processes to bootstrap
+    through); by default the process listens on ``opts.listen``.
+    """
+    own = [e for e in (listen or opts.listen,) if e]
+    if opts.router:
+        listen_on, connect, mesh = own, [opts.router], False
+    elif who == "world":
+        listen_on, connect, mesh = [opts.listen or opts.endpoint], [], True
+    else:
+        listen_on, connect, mesh = own, [opts.endpoint], True
+    return zenoh_config(listen_on, connect, mesh=mesh, base=opts.zenoh_config or None, **_security(opts, who))
+
+
+def router_session_config(opts: ActorOptions) -> zenoh.Config:
+    """``srmr router``: router mode, listening on ``opts.endpoint`` (the address the others give as --router)."""
+    return zenoh_config([opts.endpoint], [], mesh=False, mode="router", base=opts.zenoh_config or None,
+                        **_security(opts, "router"))
