@@ -6,8 +6,8 @@ Two topologies (DESIGN §5, docs/DEPLOY.md):
   and listens on ``listen`` (default: loopback, any port), where the others reach it directly
   once the world has gossiped its address. Across hosts, ``listen`` must be an address the other
   hosts can reach.
-- **star** (``router`` given): every process, the world included, connects to the router and
-  nothing else; the router forwards everything. ``listen`` is then optional.
+- **star** (``router`` given): every process, the world included, connects to the router as a
+  Zenoh client and nothing else; the router forwards everything. ``listen`` has no use then.
 
 With ``tls`` (a directory ``srmr certs`` made) every link is TLS with mutual authentication, the
 process shows its role's certificate, and every process applies the run's access control
@@ -51,15 +51,16 @@ def session_config(opts: ActorOptions, who: Who, *, listen: str = "") -> zenoh.C
     """
     own = [e for e in (listen or opts.listen,) if e]
     if opts.router:
-        listen_on, connect, mesh = own, [opts.router], False
+        listen_on, connect, mode = [], [opts.router], "client"
     elif who == "world":
-        listen_on, connect, mesh = [opts.listen or opts.endpoint], [], True
+        listen_on, connect, mode = [opts.listen or opts.endpoint], [], "peer"
     else:
-        listen_on, connect, mesh = own, [opts.endpoint], True
-    return zenoh_config(listen_on, connect, mesh=mesh, base=opts.zenoh_config or None, **_security(opts, who))
+        listen_on, connect, mode = own, [opts.endpoint], "peer"
+    return zenoh_config(listen_on, connect, mode=mode, base=opts.zenoh_config or None,
+                        connect_timeout=opts.startup_timeout, **_security(opts, who))
 
 
 def router_session_config(opts: ActorOptions) -> zenoh.Config:
     """``srmr router``: router mode, listening on ``opts.endpoint`` (the address the others give as --router)."""
-    return zenoh_config([opts.endpoint], [], mesh=False, mode="router", base=opts.zenoh_config or None,
+    return zenoh_config([opts.endpoint], [], mode="router", base=opts.zenoh_config or None,
                         **_security(opts, "router"))

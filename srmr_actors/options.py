@@ -58,6 +58,9 @@ class ActorOptions:
         for name in ("endpoint", "listen", "router"):
             if getattr(self, name):
                 check_endpoints(name, [getattr(self, name)], tls=bool(self.tls))
+        if self.router and self.listen:
+            raise ValueError(f"listen {self.listen}: with a router every process connects to it and listens "
+                             "nowhere; drop --listen or --router")
         parse_delay(self.delay)
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"loss {self.loss}: a probability in [0, 1)")

@@ -74,12 +74,12 @@ def _user_config(path: str | Path) -> zenoh.Config:
         raise ValueError(f"zenoh config {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
 
 
-def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mesh: bool = True,
-                 mode: str = "peer", tls: Tls | None = None, access: Mapping | None = None,
-                 base: str | Path | None = None) -> zenoh.Config:
+def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mode: str = "peer",
+                 tls: Tls | None = None, access: Mapping | None = None, base: str | Path | None = None,
+                 connect_timeout: float = 30.0) -> zenoh.Config:
     """A config with multicast scouting off and only the given endpoints.
 
-    ``mesh`` (peers that reach each other directly): what zenoh 1.10 needs for modules that only
+    ``mode="peer"`` (peers that mesh directly): what zenoh 1.10 needs for modules that only
     ``connect`` to the world to reach each other (checked with three processes: world listening on
     tcp/127.0.0.1:P, modules A and B connecting):
 
@@ -92,12 +92,18 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mes
       publications never reach it; with gossip disabled they do not either. Zenoh's own default
       listen endpoint, ``tcp/[::]:0``, works but opens every interface.
 
-    So with ``mesh`` this helper enables one-hop gossip with peer autoconnect, and a peer given no
+    So for peers this helper enables one-hop gossip with peer autoconnect, and a peer given no
     listen endpoint listens on loopback, port 0 (:data:`DEFAULT_LISTEN`). The mesh forms
     asynchronously, a few ms after ``open``; until A's session to B exists, A's publications are not
     delivered to B (zenoh keeps no history), so wait for the peer's liveliness token before relying
-    on it. Without ``mesh`` (a star through ``srmr router``: the router forwards everything), gossip
-    is off and the process listens only where told.
+    on it.
+
+    A star through ``srmr router`` needs ``mode="client"`` on every other process (checked across
+    namespaces): a router forwards between its clients, but it leaves peers connected to it to mesh
+    among themselves (it forwarded none of one peer's liveliness tokens to another). Clients and the
+    router (``mode="router"``) do without gossip; clients listen nowhere. A client keeps trying to
+    reach its router for ``connect_timeout`` seconds (zenoh's own default is to try once), so the
+    processes of a star may start in any order.
 
     ``tls``: every endpoint becomes ``tls/`` and links need a certificate from the same CA, both
     ways (mutual TLS; the peer's address must be among its certificate's SANs). ``access``: a Zenoh
@@ -107,7 +113,12 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mes
     """
     listen_endpoints = check_endpoints("listen", listen, tls=tls is not None)
     connect_endpoints = check_endpoints("connect", connect, tls=tls is not None)
-    if mesh and not listen_endpoints and mode == "peer":
+    if mode not in ("peer", "client", "router"):
+        raise ValueError(f"mode {mode!r}: use peer, client or router")
+    if mode == "client" and listen_endpoints:
+        raise ValueError(f"a client listens nowhere (listen={listen_endpoints}): it connects to a router")
+    mesh = mode == "peer"
+    if mesh and not listen_endpoints:
         listen_endpoints = [DEFAULT_LISTEN]
     if tls is not None:
         listen_endpoints = [as_tls(e) for e in listen_endpoints]
@@ -121,6 +132,8 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mes
         # A process started before the world listens keeps retrying, briefly apart: runs start in ~0.1 s.
         "connect/retry": {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 2},
     }
+    if mode == "client":
+        ours["connect/timeout_ms"] = int(connect_timeout * 1000)
     if mesh:
         ours["scouting/gossip/multihop"] = False
         ours["scouting/gossip/autoconnect"] = {"router": [], "peer": ["router", "peer"]}

@@ -1,0 +1,84 @@
+"""A process that tries to disturb a run: subscribes to all its keys and publishes well-formed
+world ``stop`` commands and module 0's ``act`` and ``agree`` messages, as they would be accepted
+from their rightful senders. For the multi-host tests.
+
+Usage: python intruder.py MODE ENDPOINT RUN --until FILE [--seconds S] [--certs DIR --role ROLE]
+MODE: ``plain`` (TCP, no certificate), ``foreign`` (TLS with a certificate from another CA), or
+``insider`` (TLS with the run's own certificate of ROLE, e.g. a module process's). Runs until FILE
+exists (or S seconds), then prints ``received N`` (messages of the run it heard, not its own) and ``sent N``.
+"""
+
+import argparse
+import asyncio
+import dataclasses
+import time
+from pathlib import Path
+
+import msgpack
+
+from srmr_actors.network import session_config
+from srmr_actors.options import ActorOptions
+from srmr_actors.transport import keys
+from srmr_actors.transport.bus import Bus
+from srmr_actors.transport.codec import WORLD, Header, encode
+from srmr_actors.transport.config import Tls, zenoh_config
+
+
+OWN_SEQ = 10**12
+"""The intruder numbers its messages from here, to tell them from the run's."""
+
+
+def config(mode, endpoint, run, certs=None, role=None):
+    if mode == "plain":
+        return zenoh_config(connect=[endpoint])
+    if mode == "foreign":
+        d = Path(certs)
+        return zenoh_config(connect=[endpoint], tls=Tls(d / "ca.pem", d / f"{role}.pem", d / f"{role}.key"))
+    who = role if not role.startswith("modules-") else [int(i) for i in _ids(role)]
+    return session_config(ActorOptions(run=run, endpoint=endpoint, tls=certs), who)
+
+
+def _ids(role):
+    out = []
+    for part in role.removeprefix("modules-").split("_"):
+        lo, _, hi = part.partition("-")
+        out.extend(range(int(lo), int(hi or lo) + 1))
+    return out
+
+
+async def main(mode, endpoint, run, until, seconds, certs=None, role=None):
+    received = sent = 0
+    async with Bus(config(mode, endpoint, run, certs, role)) as bus:
+        everything = bus.subscribe(keys.all_keys(run))
+        end = time.monotonic() + seconds
+        ep = 0
+        seq = OWN_SEQ
+        while time.monotonic() < end and not Path(until).exists():
+            while len(everything):
+                doc = msgpack.unpackb((await everything.get(1)).payload)
+                if doc["seq"] >= OWN_SEQ:
+                    continue  # our own, heard by our own subscriber
+                received += 1
+                ep = max(ep, int(doc["ep"]))
+            for e in (ep, ep + 1):
+                head = Header(run, e, 0, WORLD, seq, time.time_ns())
+                bus.put_raw(keys.world_ctl(run), encode(head, {"cmd": "stop", "reason": "intruder"}))
+                bus.put_raw(keys.act(run, 0), encode(dataclasses.replace(head, src=0), {"a": 1}))
+                sent += 2
+                seq += 1
+            await asyncio.sleep(0.05)
+    print(f"received {received}")
+    print(f"sent {sent}")
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser()
+    p.add_argument("mode", choices=["plain", "foreign", "insider"])
+    p.add_argument("endpoint")
+    p.add_argument("run")
+    p.add_argument("--until", required=True)
+    p.add_argument("--seconds", type=float, default=240)
+    p.add_argument("--certs")
+    p.add_argument("--role")
+    a = p.parse_args()
+    asyncio.run(main(a.mode, a.endpoint, a.run, a.until, a.seconds, a.certs, a.role))
