@@ -206,7 +206,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
         from .trace.recorder import RecorderProcess
 
         try:
-            recorder = RecorderProcess(ctx, trace, opts.run, opts.endpoint, trace_listen,
+            recorder = RecorderProcess(ctx, trace, opts, trace_listen,
                                        {"config": cfg_json, "options": opts_json}, opts.startup_timeout)
         except BaseException:
             world.kill()

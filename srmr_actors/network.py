@@ -43,16 +43,17 @@ def _security(opts: ActorOptions, who: Who) -> dict:
     return {"tls": Tls(certs.ca, cert, key), "access": access_control(certs, opts.run)}
 
 
-def session_config(opts: ActorOptions, who: Who, *, listen: str = "") -> zenoh.Config:
+def session_config(opts: ActorOptions, who: Who, *, listen: str = "", serve: bool | None = None) -> zenoh.Config:
     """The Zenoh config of ``who``'s session in the run ``opts`` describes.
 
-    ``listen``: an extra endpoint of this session (the recorder's, for processes to bootstrap
-    through); by default the process listens on ``opts.listen``.
+    ``listen``: the endpoint of this session (the recorder's, for processes to bootstrap through);
+    by default the process listens on ``opts.listen``. ``serve``: listen on ``opts.endpoint`` as the
+    world does (default: only the world), not connect to it (a replay that others connect to).
     """
     own = [e for e in (listen or opts.listen,) if e]
     if opts.router:
         listen_on, connect, mode = [], [opts.router], "client"
-    elif who == "world":
+    elif who == "world" if serve is None else serve:
         listen_on, connect, mode = [opts.listen or opts.endpoint], [], "peer"
     else:
         listen_on, connect, mode = own, [opts.endpoint], "peer"

@@ -2,7 +2,7 @@
 world ``stop`` commands and module 0's ``act`` and ``agree`` messages, as they would be accepted
 from their rightful senders. For the multi-host tests.
 
-Usage: python intruder.py MODE ENDPOINT RUN --until FILE [--seconds S] [--certs DIR --role ROLE]
+Usage: python intruder.py MODE ENDPOINT RUN --until FILE [--seconds S] [--certs DIR --role ROLE] [--star]
 MODE: ``plain`` (TCP, no certificate), ``foreign`` (TLS with a certificate from another CA), or
 ``insider`` (TLS with the run's own certificate of ROLE, e.g. a module process's). Runs until FILE
 exists (or S seconds), then prints ``received N`` (messages of the run it heard, not its own) and ``sent N``.
@@ -28,14 +28,15 @@ OWN_SEQ = 10**12
 """The intruder numbers its messages from here, to tell them from the run's."""
 
 
-def config(mode, endpoint, run, certs=None, role=None):
+def config(mode, endpoint, run, certs=None, role=None, star=False):
     if mode == "plain":
         return zenoh_config(connect=[endpoint])
     if mode == "foreign":
         d = Path(certs)
         return zenoh_config(connect=[endpoint], tls=Tls(d / "ca.pem", d / f"{role}.pem", d / f"{role}.key"))
     who = role if not role.startswith("modules-") else [int(i) for i in _ids(role)]
-    return session_config(ActorOptions(run=run, endpoint=endpoint, tls=certs), who)
+    opts = ActorOptions(run=run, tls=certs, **({"router": endpoint} if star else {"endpoint": endpoint}))
+    return session_config(opts, who)
 
 
 def _ids(role):
@@ -46,9 +47,9 @@ def _ids(role):
     return out
 
 
-async def main(mode, endpoint, run, until, seconds, certs=None, role=None):
+async def main(mode, endpoint, run, until, seconds, certs=None, role=None, star=False):
     received = sent = 0
-    async with Bus(config(mode, endpoint, run, certs, role)) as bus:
+    async with Bus(config(mode, endpoint, run, certs, role, star)) as bus:
         everything = bus.subscribe(keys.all_keys(run))
         end = time.monotonic() + seconds
         ep = 0
@@ -80,5 +81,6 @@ if __name__ == "__main__":
     p.add_argument("--seconds", type=float, default=240)
     p.add_argument("--certs")
     p.add_argument("--role")
+    p.add_argument("--star", action="store_true", help="ENDPOINT is the run's router")
     a = p.parse_args()
-    asyncio.run(main(a.mode, a.endpoint, a.run, a.until, a.seconds, a.certs, a.role))
+    asyncio.run(main(a.mode, a.endpoint, a.run, a.until, a.seconds, a.certs, a.role, a.star))

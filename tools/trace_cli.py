@@ -15,9 +15,12 @@ from srmr_actors.config import RunConfig
 from srmr_actors.options import ActorOptions
 from srmr_actors.trace.reader import Trace, read_trace, recording_summary
 
+from .flags import add_actor_flags
+
 __all__ = ["info", "record", "register", "render", "replay", "summary_line", "verify"]
 
 _DEFAULT_ENDPOINT = ActorOptions().endpoint
+_NETWORK = ("router", "tls", "zenoh_config")
 
 
 def summary_line(path: str | Path) -> str:
@@ -37,10 +40,12 @@ def _load(path: str | Path) -> Trace:
 
 
 def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = None,
-           config: str | Path | None = None, duration: float | None = None, until_world_stops: bool = True) -> dict:
+           config: str | Path | None = None, duration: float | None = None, until_world_stops: bool = True,
+           network: ActorOptions | None = None) -> dict:
     """Record run ``run`` until the world stops it (or ``duration``, or Ctrl-C); returns the summary.
 
     ``config``: a results directory's config.json, kept as the trace's ``srmr.config`` metadata.
+    ``network``: the run's router, certificates and Zenoh config file (docs/DEPLOY.md).
     """
     from srmr_actors.trace.recorder import record as record_run
 
@@ -53,7 +58,7 @@ def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = N
                 "options": json.dumps(saved.get("options", {}), sort_keys=True)}
     try:
         asyncio.run(record_run(trace, run, endpoint, listen=listen, config=meta, duration=duration,
-                               until_world_stops=until_world_stops))
+                               until_world_stops=until_world_stops, network=network))
     except KeyboardInterrupt:
         pass  # the recording was cancelled and the file closed on the way out
     print(summary_line(trace))
@@ -62,7 +67,7 @@ def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = N
 
 def replay(path: str | Path, endpoint: str, *, connect: bool = False, rate: float = 1.0,
            keys: str | None = None, run: str | None = None, loop: bool = False, wait_for: str | None = None,
-           delay: float = 0.0):
+           delay: float = 0.0, network: ActorOptions | None = None):
     """Republish a trace with its recorded timing; prints and returns the timing report."""
     from srmr_actors.trace.replay import plan
     from srmr_actors.trace.replay import replay as replay_messages
@@ -73,7 +78,7 @@ def replay(path: str | Path, endpoint: str, *, connect: bool = False, rate: floa
           f"{'to' if connect else 'listening on'} {endpoint}")
     try:
         report = asyncio.run(replay_messages(messages, endpoint, connect=connect, rate=rate, loop=loop,
-                                             wait_for=wait_for, delay=delay))
+                                             wait_for=wait_for, delay=delay, network=network))
     except KeyboardInterrupt:
         print("replay interrupted")
         return None
@@ -144,9 +149,14 @@ def info(path: str | Path) -> str:
     return text
 
 
+def _network(args: argparse.Namespace, run: str) -> ActorOptions:
+    return ActorOptions(run=run, router=args.router or "", tls=args.tls or "", zenoh_config=args.zenoh_config or "")
+
+
 def _record(args: argparse.Namespace) -> int:
     record(args.run, args.endpoint, args.trace or f"trace-{args.run}.mcap", listen=args.listen,
-           config=args.config, duration=args.duration, until_world_stops=args.until_stop)
+           config=args.config, duration=args.duration, until_world_stops=args.until_stop,
+           network=_network(args, args.run))
     return 0
 
 
@@ -160,8 +170,11 @@ def _replay(args: argparse.Namespace) -> int:
         return 0 if verify(args.file, args.actor) else 1
     if args.actor != "world":
         raise ValueError("--actor selects what --verify re-executes; add --verify")
+    # the access control names the run: with --tls, the one the trace is republished under
+    run = args.run or (_load(args.file).messages[0].key.split("/")[1] if args.tls else ActorOptions().run)
+    network = _network(args, run)
     replay(args.file, args.endpoint, connect=args.connect, rate=args.rate, keys=args.keys, run=args.run,
-           loop=args.loop, wait_for=args.wait_for, delay=args.delay)
+           loop=args.loop, wait_for=args.wait_for, delay=args.delay, network=network)
     return 0
 
 
@@ -187,6 +200,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "the recorder, so nothing they send is missed")
     p.add_argument("--config", metavar="JSON", help="the run's results config.json, kept as trace metadata "
                    "(replay --verify and render need it)")
+    add_actor_flags(p, _NETWORK)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: no limit)")
     p.add_argument("--until-stop", action=argparse.BooleanOptionalAction, default=True,
                    help="stop when the world ends the run (default: yes)")
@@ -202,6 +216,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--endpoint", default=_DEFAULT_ENDPOINT, metavar="tcp/IP:PORT",
                    help=f"listen here for subscribers (default: {_DEFAULT_ENDPOINT})")
     p.add_argument("--connect", action="store_true", help="connect to --endpoint instead of listening on it")
+    add_actor_flags(p, _NETWORK)
     p.add_argument("--wait-for", metavar="KEYEXPR", help="start once a liveliness token on KEYEXPR is alive")
     p.add_argument("--delay", type=float, default=0.0, metavar="S", help="seconds to wait before the first message")
     p.add_argument("--verify", action="store_true", help="re-execute an actor offline against the trace's inputs "

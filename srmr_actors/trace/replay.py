@@ -19,7 +19,8 @@ import numpy as np
 
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
-from srmr_actors.transport.config import zenoh_config
+from srmr_actors.network import session_config
+from srmr_actors.options import ActorOptions
 
 from .header import unpack
 from .keyexpr import key_filter
@@ -104,19 +105,21 @@ async def _wait_until(target_ns: int) -> None:
 
 async def replay(messages: list[Planned], endpoint: str, *, connect: bool = False, rate: float = 1.0,
                  loop: bool = False, wait_for: str | None = None, wait_timeout: float = 30.0,
-                 delay: float = 0.0, stop: Callable[[], bool] = lambda: False) -> ReplayReport:
+                 delay: float = 0.0, stop: Callable[[], bool] = lambda: False,
+                 network: ActorOptions | None = None) -> ReplayReport:
     """Publish ``messages`` (from :func:`plan`) at ``rate`` times the recorded speed.
 
     The session listens on ``endpoint`` (subscribers connect to the replay, as to a world), or
     connects to it with ``connect``. With ``wait_for`` (a liveliness key expression) the first
     message waits until a token on it is alive: a subscriber that declares its token after its
     subscription is then known to hear everything. ``loop`` repeats until cancelled or ``stop()``.
+    ``network``: a router to connect to instead, certificates (the replay's role), a Zenoh config file.
     """
     if not rate > 0:
         raise ValueError(f"rate {rate}: must be positive (1 = recorded speed)")
     if delay < 0:
         raise ValueError(f"delay {delay}: must be 0 or more seconds")
-    config = zenoh_config(connect=[endpoint]) if connect else zenoh_config(listen=[endpoint])
+    config = session_config((network or ActorOptions()).replace(endpoint=endpoint), "replay", serve=not connect)
     lateness: list[int] = []
     loops = 0
     async with Bus(config) as bus:
