@@ -15,7 +15,7 @@ def shape_for(modules: int) -> str:
     return f"{modules // h}x{h}"
 
 
-def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False) -> None:
+def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False, tls: bool = False) -> None:
     counts = [int(m) for m in modules.split(",") if m.strip()]
     floor = floor_rate()
     print(f"floor kernel (bare cached-softmax decision loop): {floor / 1e6:.2f} M decisions/s")
@@ -28,4 +28,4 @@ def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = Fal
     if actors:
         from .bench_actors import bench_actors
 
-        bench_actors()
+        bench_actors(tls=tls)

@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from srmr_actors.config import RunConfig
-from srmr_actors.launcher import run_actors
+from srmr_actors.launcher import run_actors, split_ids
 from srmr_actors.options import ActorOptions
-from srmr_actors.transport.config import free_port
+from srmr_actors.transport.certs import make_certs
+from srmr_actors.transport.config import Tls, free_port
 from srmr_actors.transport.pingpong import measure_round_trip
 
 __all__ = ["bench_actors", "critical_path_exchanges"]
@@ -26,9 +27,11 @@ def critical_path_exchanges(cfg: RunConfig) -> float:
     return turns + 1 + 0.5 * cfg.rounds
 
 
-def _timed_run(cfg: RunConfig, procs: int) -> dict:
+def _timed_run(cfg: RunConfig, procs: int, tls: bool) -> dict:
     opts = ActorOptions(run=f"bench{uuid.uuid4().hex[:8]}", endpoint=f"tcp/127.0.0.1:{free_port()}", procs=procs)
     with tempfile.TemporaryDirectory() as out:
+        if tls:
+            opts = opts.replace(tls=str(make_certs(Path(out) / "certs", split_ids(cfg.n_modules, procs)).directory))
         result = run_actors(cfg, opts, out)
         rows = list(csv.DictReader((Path(out) / "metrics.csv").open()))
     rows = rows[1:] if len(rows) > 2 else rows  # the first episode pays for process warm-up
@@ -39,9 +42,21 @@ def _timed_run(cfg: RunConfig, procs: int) -> dict:
             "msgs_per_s": msgs / max(result.seconds, 1e-9), "seconds": result.seconds}
 
 
-def bench_actors(episodes: int = 8, procs: int = 2) -> None:
-    rtt = measure_round_trip(2000).median
-    print(f"raw Zenoh round trip (z_ping/z_pong style, plain callbacks): median {rtt * 1e6:.0f} us")
+def _round_trip(tls: bool) -> float:
+    if not tls:
+        return measure_round_trip(2000).median
+    with tempfile.TemporaryDirectory() as d:
+        certs = make_certs(Path(d), [[0]])
+        cert, key = certs.files(certs.role("world"))
+        return measure_round_trip(2000, tls=Tls(certs.ca, cert, key)).median
+
+
+def bench_actors(episodes: int = 8, procs: int = 2, tls: bool = False) -> None:
+    """``tls``: every link mutual TLS with the run's access control, as ``srmr run --tls`` (the
+    certificates are made for the bench)."""
+    rtt = _round_trip(tls)
+    print(f"raw Zenoh round trip{' over mutual TLS' if tls else ''} (z_ping/z_pong style, plain callbacks): "
+          f"median {rtt * 1e6:.0f} us")
     print(f"{'run':>28} {'episode ms':>10} {'crit. path ms':>13} {'ratio':>6} {'round ms':>8} "
           f"{'round/RTT':>9} {'msgs/s':>8}")
     cases = [
@@ -51,7 +66,7 @@ def bench_actors(episodes: int = 8, procs: int = 2) -> None:
         ("10x10 (100 modules) seq.", RunConfig(shape="10x10", episodes=3, learner="agree-all", rounds=10)),
     ]
     for name, cfg in cases:
-        r = _timed_run(cfg, procs)
+        r = _timed_run(cfg, procs, tls)
         crit = critical_path_exchanges(cfg) * rtt
         per_round = r["agree_s"] / cfg.rounds
         print(f"{name:>28} {r['episode_s'] * 1e3:>10.1f} {crit * 1e3:>13.1f} {r['episode_s'] / crit:>6.2f} "

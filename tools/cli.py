@@ -34,7 +34,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from .bench import bench
 
-    bench(modules=args.modules, episodes=args.episodes, actors=args.actors)
+    if args.tls and not args.actors:
+        raise ValueError("--tls times the actor engine over TLS; add --actors")
+    bench(modules=args.modules, episodes=args.episodes, actors=args.actors, tls=args.tls)
     return 0
 
 
@@ -173,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=2000, help="episodes timed at 15 modules (fewer when larger)")
     p.add_argument("--actors", action=argparse.BooleanOptionalAction, default=False,
                    help="also time the actor engine over Zenoh")
+    p.add_argument("--tls", action="store_true",
+                   help="with --actors: every link mutual TLS with access control (certificates made for the bench)")
     p.set_defaults(func=_bench)
 
     for name in COMMAND_MODULES:

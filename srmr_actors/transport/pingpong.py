@@ -20,7 +20,7 @@ from multiprocessing.process import BaseProcess
 
 import zenoh
 
-from .config import free_port, zenoh_config
+from .config import Tls, free_port, zenoh_config
 
 __all__ = ["RoundTrip", "measure_round_trip"]
 
@@ -43,9 +43,9 @@ class RoundTrip:
     mean: float
 
 
-def _pong(port: int, parent: Connection) -> None:
+def _pong(port: int, parent: Connection, tls: Tls | None = None) -> None:
     """Pong process: echo each ping from a zenoh callback until the parent says stop or goes away."""
-    with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as session:
+    with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"], tls=tls)) as session:
         pub = session.declare_publisher(_PONG, congestion_control=zenoh.CongestionControl.BLOCK)
         session.declare_subscriber(_PING, lambda sample: pub.put(sample.payload))
         parent.send("ready")
@@ -61,12 +61,12 @@ def _watch(session: zenoh.Session, pong: BaseProcess, progress: list[float], don
             return
 
 
-def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess) -> list[int]:
+def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, tls: Tls | None) -> list[int]:
     """Ping side, as z_ping: put, then block in the subscriber channel's recv for the echo."""
     matched = threading.Event()
     done = threading.Event()
     progress = [time.monotonic()]
-    with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+    with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"], tls=tls)) as session:
         sub = session.declare_subscriber(_PONG)
         pub = session.declare_publisher(_PING, congestion_control=zenoh.CongestionControl.BLOCK)
         pub.declare_matching_listener(lambda status: matched.set() if status.matching else None)
@@ -94,9 +94,10 @@ def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess) -> list[
 
 
 def measure_round_trip(
-    n: int = 1000, port: int | None = None, *, warmup: int = 100, size: int = 64
+    n: int = 1000, port: int | None = None, *, warmup: int = 100, size: int = 64, tls: Tls | None = None
 ) -> RoundTrip:
-    """Time ``n`` ping-pongs of ``size`` bytes after ``warmup`` unmeasured ones.
+    """Time ``n`` ping-pongs of ``size`` bytes after ``warmup`` unmeasured ones (over mutual TLS with
+    ``tls``, both sides showing the same certificate).
 
     Pong runs in a process started with the 'spawn' method, listening on tcp/127.0.0.1:``port``
     (a free port if None); it is always terminated before this returns or raises.
@@ -108,7 +109,7 @@ def measure_round_trip(
     ctx = multiprocessing.get_context("spawn")
     # A pipe, not multiprocessing.Event: Event.set() deadlocks once a waiting process was killed.
     here, there = ctx.Pipe()
-    pong = ctx.Process(target=_pong, args=(port, there), name="srmr-pong", daemon=True)
+    pong = ctx.Process(target=_pong, args=(port, there, tls), name="srmr-pong", daemon=True)
     pong.start()
     there.close()
     try:
@@ -117,7 +118,7 @@ def measure_round_trip(
             if not pong.is_alive() or time.monotonic() > deadline:
                 raise RuntimeError(f"pong process is not ready on port {port} (exit code {pong.exitcode})")
         here.recv()
-        samples = _ping(port, n, warmup, size, pong)
+        samples = _ping(port, n, warmup, size, pong, tls)
     finally:
         here.close()  # pong's recv() ends with EOFError: it closes its session and exits
         pong.join(2.0)
