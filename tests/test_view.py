@@ -237,3 +237,10 @@ async def test_srmr_view_finds_the_run_by_results_directory_endpoint_or_trace(tm
         with world.token(keys.alive_world(RUN)):
             found = await asyncio.to_thread(source_of, None, endpoint, None, 20.0)
     assert found == LiveSource(endpoint, RUN)
+
+
+def test_the_bench_measures_the_frame_hook_unwatched_and_watched():
+    from tools.bench_view import frame_cost
+
+    cost = frame_cost(unwatched=2000, watched=50)
+    assert cost["unwatched_sent"] == 0 and cost["unwatched_ns"] > 0 and cost["watched_us"] > 0

@@ -27,5 +27,7 @@ def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = Fal
               f"{s.decisions_per_second / 1e6:>8.2f} {s.decisions_per_second / floor:>6.2f} {s.warmup_seconds:>8.2f}")
     if actors:
         from .bench_actors import bench_actors
+        from .bench_view import bench_view
 
         bench_actors()
+        bench_view()
