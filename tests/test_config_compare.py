@@ -112,3 +112,18 @@ def test_compare_overlays_trials_with_their_standard_error_and_prints_a_table(tm
     assert rows[str(single)][1:5] == ["local", "3x2", "1", "40"]
     p = srmr("compare", trials, tmp_path / "nothing", "--out", png)
     assert p.returncode == 2 and "holds no metrics.csv" in p.stderr
+
+
+def test_agree_and_run_read_actor_options_from_a_config_and_flags_still_win(tmp_path):
+    from tools.cli import build_parser
+    from tools.config_file import apply_config_file
+    from tools.flags import config_from_args, options_from_args
+
+    toml = tmp_path / "a.toml"
+    toml.write_text('rounds = 7\nmode = "async"\n[options]\ndelay = "exp:2ms"\nloss = 0.1\nfree-tick = 0.005\n')
+    parser = build_parser()
+    for argv in (["agree", "--config", str(toml), "--loss", "0.2"], ["run", "--config", str(toml), "--loss", "0.2"]):
+        args = apply_config_file(parser, argv, parser.parse_args(argv))
+        cfg, opts = config_from_args(args), options_from_args(args)
+        assert (cfg.rounds, cfg.mode, opts.delay, opts.loss) == (7, "async", "exp:2ms", 0.2)
+        assert opts.free_tick == 0.005  # an ActorOptions field no flag sets
