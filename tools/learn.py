@@ -48,8 +48,12 @@ def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None
     bar = tqdm(total=cfg.episodes * trials, unit="ep", desc=f"learn {cfg.learner} {cfg.final_shape.name}",
                disable=quiet, smoothing=0.05, postfix="compiling the engine (numba; ~40 s on a first run, then cached)")
 
+    compiling = not quiet
+
     def progress(n: int) -> None:
-        if bar.postfix:
+        nonlocal compiling
+        if compiling:  # the first episodes are done: compiling (or loading the cache) is over
+            compiling = False
             bar.set_postfix_str("", refresh=False)
         bar.update(n)
 
