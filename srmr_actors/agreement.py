@@ -1,4 +1,4 @@
-"""Agreement (consensus) arithmetic over the face-adjacency graph (DESIGN §4).
+"""Agreement (consensus) arithmetic over the face-adjacency graph (docs/DESIGN.md §4).
 
 One round:  x_i <- w_ii x_i + sum_j w_ij x_j, own value first, then neighbours by ascending id,
 so the in-process engine and the actors produce bit-identical numbers.

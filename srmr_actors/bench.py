@@ -1,4 +1,4 @@
-"""Speed of the in-process engine against the bare decision loop measured in the same run (DESIGN §8)."""
+"""Speed of the in-process engine against the bare decision loop measured in the same run (docs/DESIGN.md §8)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from world.actions import N_ACTIONS
+from world.observation import N_MOORE
 
 from .config import RunConfig
 from .engine import train
@@ -18,8 +21,8 @@ __all__ = ["EngineSpeed", "floor_rate", "engine_speed"]
 @njit(cache=True)
 def _floor_loop(theta, expt, obs, u, counts) -> None:
     """The floor: one cached-softmax decision per uniform, no world, no learning."""
-    mask = np.ones(9, dtype=np.bool_)
-    probs = np.empty(9)
+    mask = np.ones(N_ACTIONS, dtype=np.bool_)
+    probs = np.empty(N_ACTIONS)
     for k in range(u.shape[0]):
         o = obs[k]
         counts[o, decide(theta, expt, 0, o, mask, u[k], probs)] += 1
@@ -28,11 +31,11 @@ def _floor_loop(theta, expt, obs, u, counts) -> None:
 def floor_rate(decisions: int = 5_000_000, seed: int = 0) -> float:
     """Decisions per second of the bare sampling loop."""
     rng = np.random.default_rng(seed)
-    theta = rng.normal(size=(1, 256, 9))
+    theta = rng.normal(size=(1, N_MOORE, N_ACTIONS))
     expt = exp_table(theta)
-    obs = rng.integers(0, 256, size=decisions)
+    obs = rng.integers(0, N_MOORE, size=decisions)
     u = rng.random(decisions)
-    counts = np.zeros((256, 9), dtype=np.int64)
+    counts = np.zeros((N_MOORE, N_ACTIONS), dtype=np.int64)
     _floor_loop(theta, expt, obs[:10], u[:10], counts)  # compile outside the clock
     t0 = time.perf_counter()
     _floor_loop(theta, expt, obs, u, counts)

@@ -1,4 +1,4 @@
-"""Run configuration: one frozen dataclass shared by every engine and command (DESIGN §7)."""
+"""Run configuration: one frozen dataclass shared by every engine and command (docs/DESIGN.md §7)."""
 
 from __future__ import annotations
 
@@ -29,9 +29,9 @@ class RunConfig:
     steps: int = 50
     """Timesteps per episode (T)."""
     learner: str = "centralized"
-    """centralized | local | agree-reward | agree-all (DESIGN §3)."""
+    """centralized | local | agree-reward | agree-all (docs/DESIGN.md §3)."""
     agreement: str = "metropolis"
-    """Agreement algorithm for the agree-* learners (DESIGN §4)."""
+    """Agreement algorithm for the agree-* learners (docs/DESIGN.md §4)."""
     rounds: int = 10
     """Agreement rounds K per episode."""
     mode: str = "sync"

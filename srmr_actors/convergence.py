@@ -1,4 +1,4 @@
-"""Agreement convergence from per-module histories: error to the exact mean and disagreement (DESIGN §4)."""
+"""Agreement convergence from per-module histories: error to the exact mean and disagreement (docs/DESIGN.md §4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The in-process engine: the learners of DESIGN §3 with synchronous agreement, compiled end to end.
+"""The in-process engine: the learners of docs/DESIGN.md §3 with synchronous agreement, compiled end to end.
 
 One numba kernel runs a block of episodes; Python draws the random numbers for the block from
 the run's streams (the same numbers the actors draw one by one) and handles growth stages.
@@ -220,7 +220,7 @@ def _play(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, presc
 
 @njit(cache=True)
 def _learn(learner, theta, expt, frozen, counters, r, alpha, grid, ox, oy, pos, alg, rounds, n_hat, e_hat) -> float:
-    """The end-of-episode GAPS update of each learner (DESIGN §3); returns the reward agreement error."""
+    """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3); returns the reward agreement error."""
     n_oa, e_oa, visited, rows, n_rows = counters
     n = r.shape[0]
     mean_r = 0.0

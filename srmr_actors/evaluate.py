@@ -1,4 +1,4 @@
-"""Testing a learned policy or the reference gait: displacement, stuck runs, frames (DESIGN §2)."""
+"""Testing a learned policy or the reference gait: displacement, stuck runs, frames (docs/DESIGN.md §2)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from world import Lattice, Shape, reference_action, rollout
+from world.actions import N_ACTIONS
 from world.episode import STUCK_WINDOW, Rollout
 
 from .config import RunConfig
@@ -46,8 +47,8 @@ class Evaluation:
 def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Generator]) -> Callable:
     """Sample as learned: module i uses its own row table (or the shared one) and its own stream."""
     expt = exp_table(theta)
-    probs = np.empty(9)
-    all_legal = np.ones(9, dtype=np.bool_)
+    probs = np.empty(N_ACTIONS)
+    all_legal = np.ones(N_ACTIONS, dtype=np.bool_)
 
     def choose(i: int, obs: int, mask: np.ndarray) -> int:
         g = 0 if theta.shape[0] == 1 else i

@@ -1,4 +1,4 @@
-"""Files that must never be seen half-written: results, checkpoints, policies (DESIGN §9)."""
+"""Files that must never be seen half-written: results, checkpoints, policies (docs/DESIGN.md §9)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""GAPS: gradient ascent in policy space for a Gibbs table policy (DESIGN §3).
+"""GAPS: gradient ascent in policy space for a Gibbs table policy (docs/DESIGN.md §3).
 
 pi(a|o) = exp(theta[o, a]) / sum_b exp(theta[o, b])       (over legal b when pre-screened)
 per episode: N_oa[o, a] += 1 for the action taken, E_oa[o, :] += pi(.|o)
@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from world.actions import N_ACTIONS
 
 __all__ = ["action_probs", "sample_action", "decide", "refresh_exp", "exp_table", "gaps_update", "agreed_step"]
 
@@ -76,14 +78,14 @@ def decide(theta, expt, g, o, mask, u, probs) -> int:
     """One decision of learner g at observation o: pi(.|o) restricted to the mask into ``probs``, and
     the sampled action. Tables are (G, O, 9) and indexed in place: no row views on the hot path."""
     z = 0.0
-    for a in range(9):
+    for a in range(N_ACTIONS):
         if mask[a]:
             z += expt[g, o, a]
     if z < _TINY:
         action_probs(theta[g, o], mask, probs)
     else:
         inv = 1.0 / z
-        for a in range(9):
+        for a in range(N_ACTIONS):
             probs[a] = expt[g, o, a] * inv if mask[a] else 0.0
     return sample_action(probs, u)
 

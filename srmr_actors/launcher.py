@@ -1,4 +1,4 @@
-"""``srmr run``: the world service and P module processes over real Zenoh sockets (DESIGN §5).
+"""``srmr run``: the world service and P module processes over real Zenoh sockets (docs/DESIGN.md §5).
 
 Processes are started with ``spawn``. The launcher watches the world's control key for progress,
 stops everything on Ctrl-C (each child saves what it has), merges the module policies and writes
@@ -196,7 +196,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
                         name=f"srmr-modules-{ids[0]}") for ids in blocks]
     t0 = time.perf_counter()
     world.start()
-    # -- trace (DESIGN §6): the recorder reaches the world, then the modules bootstrap through it --
+    # -- trace (docs/DESIGN.md §6): the recorder reaches the world, then the modules bootstrap through it --
     recorder = None
     if trace is not None:
         from .trace.recorder import RecorderProcess

@@ -48,7 +48,7 @@ class ModuleLearner:
         self.decisions = 0
 
     def decide(self, obs: int, mask: np.ndarray) -> int:
-        """Sample an action with one uniform from this module's stream and count it (DESIGN §3)."""
+        """Sample an action with one uniform from this module's stream and count it (docs/DESIGN.md §3)."""
         if not 0 <= obs < self.cfg.n_obs:
             raise ValueError(f"observation {obs} out of range 0..{self.cfg.n_obs - 1}")
         used = mask if self.cfg.prescreen else _ALL_LEGAL

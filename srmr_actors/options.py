@@ -1,4 +1,4 @@
-"""How an actor run is wired and timed: what the network adds to a RunConfig (DESIGN §5, §9)."""
+"""How an actor run is wired and timed: what the network adds to a RunConfig (docs/DESIGN.md §5, §9)."""
 
 from __future__ import annotations
 

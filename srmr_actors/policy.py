@@ -1,4 +1,4 @@
-"""Policies on disk: ``.npz`` with theta (shared or per module) and the run's config (DESIGN §3)."""
+"""Policies on disk: ``.npz`` with theta (shared or per module) and the run's config (docs/DESIGN.md §3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Every random stream of a run, derived from one seed (DESIGN §1: both engines draw the same numbers)."""
+"""Every random stream of a run, derived from one seed (docs/DESIGN.md §1: both engines draw the same numbers)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""A foreign process that floods a run's keys with bad messages (DESIGN §9), for tests.
+"""A foreign process that floods a run's keys with bad messages (docs/DESIGN.md §9), for tests.
 
 Usage: python foreign_publisher.py ENDPOINT RUN N_MODULES SECONDS
 Publishes, on every key kind, malformed msgpack, a wrong version, another run id, an unknown sender,

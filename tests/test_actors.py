@@ -1,4 +1,4 @@
-"""The actor engine over real Zenoh sockets between real processes (DESIGN §5, §9)."""
+"""The actor engine over real Zenoh sockets between real processes (docs/DESIGN.md §5, §9)."""
 
 import csv
 import json
@@ -17,7 +17,8 @@ from srmr_actors.options import ActorOptions
 from srmr_actors.policy import load_policy
 from srmr_actors.transport.config import free_port
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.procs]  # every test here starts processes or sessions
+
 HERE = Path(__file__).parent
 
 

@@ -1,4 +1,4 @@
-"""Tests for world.aec: the PettingZoo AEC environment over the lattice (DESIGN §2, §10).
+"""Tests for world.aec: the PettingZoo AEC environment over the lattice (docs/DESIGN.md §2, §10).
 
 The checkers below play whole episodes with masked random actions and check the world's
 invariants at every turn: turn taking, legality of moves, rewards summing to displacements, the

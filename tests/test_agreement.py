@@ -1,4 +1,4 @@
-"""Agreement arithmetic: K synchronous rounds equal W^K x (DESIGN §4)."""
+"""Agreement arithmetic: K synchronous rounds equal W^K x (docs/DESIGN.md §4)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Agreement among real module processes over Zenoh (DESIGN §4): sync equals W^K x, robust push-sum is
+"""Agreement among real module processes over Zenoh (docs/DESIGN.md §4): sync equals W^K x, robust push-sum is
 exact under loss and delay, neighbours' averaging is not the mean."""
 
 import uuid
@@ -14,7 +14,8 @@ from srmr_actors.options import ActorOptions
 from srmr_actors.transport.config import free_port
 from world import shape_from_ascii
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.procs]  # every test here starts processes or sessions
+
 IRREGULAR = "#...\n#...\n####\n.#.."
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.procs  # every test here starts processes or Zenoh sessions
+
 SRMR = [sys.executable, "-m", "tools.cli"]
 ROOT = Path(__file__).resolve().parents[1]
 

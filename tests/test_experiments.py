@@ -1,4 +1,4 @@
-"""The experiments of issue 6 at a tiny scale: what they write, resuming, the registry, the command line."""
+"""The thesis' experiments at a tiny scale: what they write, resuming, the registry, the command line."""
 
 import csv
 import json
@@ -45,7 +45,7 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def test_the_registry_holds_the_three_experiments_of_the_issue():
+def test_the_registry_holds_the_stuck_table_scaffolding_and_aspect_ratio_experiments():
     assert set(CONDITIONS) <= set(experiment_names())
 
 
@@ -222,6 +222,7 @@ def test_a_new_experiment_is_one_registry_entry(tmp_path, monkeypatch):
     assert _rows(tmp_path / "toy.csv") == [{"condition": "toy", "trials": "1"}]
 
 
+@pytest.mark.procs
 def test_srmr_experiment_runs_over_processes_resumes_and_reports(tmp_path):
     out = tmp_path / "ar"
     cmd = [sys.executable, "-m", "tools.cli", "experiment", "aspect-ratio", "--scale", "tiny", "--out", str(out)]
@@ -242,6 +243,7 @@ def _sigint_default() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.procs
 @pytest.mark.parametrize(("procs", "sig"), [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)])
 def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path, procs, sig):
     out = tmp_path / "st"
@@ -267,6 +269,7 @@ def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_pat
     assert len(plan.done) == session["trials_run"] and len(plan.pending) == 18 - session["trials_run"]
 
 
+@pytest.mark.procs
 @pytest.mark.timeout(300)
 def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_path):
     plan = plan_experiment("compare-learners", out=tmp_path, scale="tiny")

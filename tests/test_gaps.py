@@ -1,4 +1,4 @@
-"""GAPS maths: the update is the likelihood-ratio gradient of log pi (DESIGN §3)."""
+"""GAPS maths: the update is the likelihood-ratio gradient of log pi (docs/DESIGN.md §3)."""
 
 import numpy as np
 import pytest

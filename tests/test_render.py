@@ -27,7 +27,7 @@ EP_TERRAIN = [(-2, 0)]  # west of the drifting block in episode()
 
 
 def parse_shape_ascii(text: str) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
-    """DESIGN §2's shape format, read independently here: '#' module, 'X' terrain, bottom line y = 0."""
+    """docs/DESIGN.md §2's shape format, read independently here: '#' module, 'X' terrain, bottom line y = 0."""
     lines = text.splitlines()
     cells, terrain = [], []
     for y, line in enumerate(reversed(lines)):
@@ -348,6 +348,7 @@ console.log(JSON.stringify(out));
 """
 
 
+@pytest.mark.procs
 @pytest.mark.skipif(shutil.which("node") is None, reason="needs node to run the page's script")
 def test_html_player_script_moves_modules(tmp_path: pathlib.Path) -> None:
     frames = episode()

@@ -1,4 +1,4 @@
-"""Initial shapes (DESIGN §2): WxH rectangles and ASCII art."""
+"""Initial shapes (docs/DESIGN.md §2): WxH rectangles and ASCII art."""
 
 from __future__ import annotations
 

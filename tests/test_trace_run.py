@@ -1,4 +1,4 @@
-"""Traces of real runs: real processes, real Zenoh sessions on free loopback ports (DESIGN §6, §9).
+"""Traces of real runs: real processes, real Zenoh sessions on free loopback ports (docs/DESIGN.md §6, §9).
 
 One traced run (world + 3 module processes + the recorder) is shared by the tests that only read
 its trace; every wait is bounded and every process is stopped by a fixture or a finally.
@@ -38,7 +38,7 @@ from srmr_actors.transport.codec import WORLD, decode
 from srmr_actors.transport.config import free_port, zenoh_config
 from srmr_actors.transport.messages import SCHEMAS
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.procs]
 ROOT = Path(__file__).resolve().parents[1]
 SRMR = [sys.executable, "-m", "tools.cli"]
 CFG = RunConfig(shape="4x3", episodes=4, steps=10, learner="agree-all", agreement="metropolis", rounds=3, seed=11)
@@ -155,8 +155,8 @@ def test_render_rebuilds_the_lattice_and_the_agreement_from_the_trace_alone(trac
     assert len(frames) == CFG.steps + 1 and wrong == 0  # end cells equal the world's recorded reward pos
     assert np.array_equal(frames[0], np.array(CFG.final_shape.cells))
     conv = convergence(trace, 3)
-    assert list(conv.rounds) == [0, 1, 2] and list(conv.modules) == [CFG.n_modules] * 3
-    assert conv.spread[-1] <= conv.spread[0] and conv.rms_error[-1] <= conv.rms_error[0]
+    assert list(conv.round) == [0, 1, 2] and list(conv.modules) == [CFG.n_modules] * 3
+    assert conv.disagreement[-1] <= conv.disagreement[0] and conv.rms_error[-1] <= conv.rms_error[0]
     anim, png = render(traced[2], episode=3, out=tmp_path / "ep3.gif")
     assert anim.read_bytes()[:6] == b"GIF89a" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     page, _ = render(traced[2], out=tmp_path / "last.html")

@@ -23,7 +23,8 @@ from srmr_actors.transport.config import free_port, zenoh_config
 from srmr_actors.transport.messages import ACT, AGREE
 from srmr_actors.transport.shim import Shim, parse_delay
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.procs]  # every test here starts processes or sessions
+
 
 RUN = "bus-test"
 N_MODULES = 4

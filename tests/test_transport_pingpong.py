@@ -7,6 +7,8 @@ import pytest
 from srmr_actors.transport.config import free_port
 from srmr_actors.transport.pingpong import measure_round_trip
 
+pytestmark = pytest.mark.procs  # every test here starts processes or Zenoh sessions
+
 
 @pytest.mark.timeout(60)
 def test_round_trip_is_positive_and_sane() -> None:

@@ -1,9 +1,9 @@
-"""Property tests of the world rules (DESIGN §2) on random connected configurations.
+"""Property tests of the world rules (docs/DESIGN.md §2) on random connected configurations.
 
 Configurations: a random polyomino grown from (0, 0) by face-adjacent cells with y >= 0, optionally
 lifted off the ground, with a few terrain cells around it; ids shuffled. Then random action
 sequences, half of them drawn from the legal actions so that the robot really travels.
-A plain-Python model written from DESIGN §2 (independent of world.kernels) is the oracle.
+A plain-Python model written from docs/DESIGN.md §2 (independent of world.kernels) is the oracle.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
-"""World rules of DESIGN §2 on hand-drawn cases.
+"""World rules of docs/DESIGN.md §2 on hand-drawn cases.
 
 Pictures: ``#`` module, ``m`` the module under test (a module too), ``X`` terrain, ``.`` empty.
 The bottom line of a picture is y = 0; an optional last line of ``=`` draws the ground (y < 0) and is
 only decoration. Leading indentation is ignored. Module ids go row by row from the bottom.
-Expected legal sets were worked out by hand from DESIGN §2, not from the code.
+Expected legal sets were worked out by hand from docs/DESIGN.md §2, not from the code.
 """
 
 from __future__ import annotations

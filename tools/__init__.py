@@ -1,1 +1,1 @@
-"""The ``srmr`` command line: flag parsing at the edge, an importable function per command (DESIGN §7)."""
+"""The ``srmr`` command line: flag parsing at the edge, an importable function per command (docs/DESIGN.md §7)."""

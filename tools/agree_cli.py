@@ -1,4 +1,4 @@
-"""``srmr agree``: agreement alone among module actors over Zenoh, with its convergence (DESIGN §4)."""
+"""``srmr agree``: agreement alone among module actors over Zenoh, with its convergence (docs/DESIGN.md §4)."""
 
 from __future__ import annotations
 

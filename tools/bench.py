@@ -1,4 +1,4 @@
-"""``srmr bench``: printed speed figures (DESIGN §8); targets are judged here, not in timed tests."""
+"""``srmr bench``: printed speed figures (docs/DESIGN.md §8); targets are judged here, not in timed tests."""
 
 from __future__ import annotations
 

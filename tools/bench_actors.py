@@ -1,4 +1,4 @@
-"""Actor-engine speed against the raw Zenoh round trip measured in the same run (DESIGN §8)."""
+"""Actor-engine speed against the raw Zenoh round trip measured in the same run (docs/DESIGN.md §8)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The common flags of DESIGN §7, defined once so a flag means the same in every command."""
+"""The common flags of docs/DESIGN.md §7, defined once so a flag means the same in every command."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Results directories: atomic writes, metrics CSV and learning-curve plots (DESIGN §7)."""
+"""Results directories: atomic writes, metrics CSV and learning-curve plots (docs/DESIGN.md §7)."""
 
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
         trace: str | Path | None = None):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
-    ``trace``: also record every message to this MCAP file (DESIGN §6) and report its gaps.
+    ``trace``: also record every message to this MCAP file (docs/DESIGN.md §6) and report its gaps.
     """
     check_actor_config(cfg)
     out = Path(out)

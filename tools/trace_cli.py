@@ -1,4 +1,4 @@
-"""``srmr record``, ``srmr replay``, ``srmr render`` and ``srmr trace info``: message traces (DESIGN §6).
+"""``srmr record``, ``srmr replay``, ``srmr render`` and ``srmr trace info``: message traces (docs/DESIGN.md §6).
 
 Flags are parsed here only; each command is an importable function that takes plain values.
 """

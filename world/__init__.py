@@ -1,4 +1,4 @@
-"""The physics of the lattice robot: pure and deterministic, no I/O, no clocks (DESIGN §2)."""
+"""The physics of the lattice robot: pure and deterministic, no I/O, no clocks (docs/DESIGN.md §2)."""
 
 from .actions import ACTIONS, N_ACTIONS, NOP
 from .episode import global_reward, is_stuck, local_rewards, rollout, turn_order

@@ -1,4 +1,4 @@
-"""The nine actions and their lattice directions (DESIGN §2), in index order."""
+"""The nine actions and their lattice directions (docs/DESIGN.md §2), in index order."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The lattice world as a PettingZoo AEC environment (DESIGN §2, §10 ``world.aec_env``).
+"""The lattice world as a PettingZoo AEC environment (docs/DESIGN.md §2, §10 ``world.aec_env``).
 
 One agent per module, ``module_0`` … ``module_{N-1}`` (agent name suffix = module id). The agent
 selection follows the world's synchronous turn taking: each timestep draws a fresh order
@@ -9,7 +9,7 @@ agent is truncated (the episode has a fixed length, nobody terminates); each the
 
 Rewards: a move's reward goes to the module that made it, its eastward step ``dx``
 (-1, 0 or +1; 0 for NOP and failed moves). An agent's rewards over an episode therefore sum to its
-local reward ``x_i(T) - x_i(0)`` of DESIGN §2. A reward is visible in ``_cumulative_rewards`` at
+local reward ``x_i(T) - x_i(0)`` of docs/DESIGN.md §2. A reward is visible in ``_cumulative_rewards`` at
 once and reaches the agent through ``last()`` at its next turn (or its final, dead turn).
 
 Randomness: the generator is made from the constructor ``seed`` and replaced by a fresh one on
@@ -33,6 +33,7 @@ from pettingzoo import AECEnv
 from .actions import N_ACTIONS
 from .episode import turn_order
 from .lattice import SUPPORT_MODES, SUPPORT_RULES, Lattice
+from .observation import n_observations
 from .shapes import Shape, shape_from_spec
 
 __all__ = ["Action", "AgentID", "LatticeAECEnv", "Obs"]
@@ -116,7 +117,7 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
         self._n = self._shape.n
         self.possible_agents = [f"{_PREFIX}{i}" for i in range(self._n)]
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
-        n_obs = 256 if support == "off" else 512
+        n_obs = n_observations(support)
         # one space object per agent, so that seeding one agent's space leaves the others alone
         self.observation_spaces = {
             agent: spaces.Dict(
@@ -254,7 +255,7 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
         )
 
     def _draw_order(self) -> None:
-        """A fresh turn order for the coming timestep, from the world stream (DESIGN §2)."""
+        """A fresh turn order for the coming timestep, from the world stream (docs/DESIGN.md §2)."""
         self._order = turn_order(self._rng.random(self._n))
         self._turn = 0
 

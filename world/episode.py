@@ -1,4 +1,4 @@
-"""Episodes under synchronous turn taking, rewards and the stuck test (DESIGN §2)."""
+"""Episodes under synchronous turn taking, rewards and the stuck test (docs/DESIGN.md §2)."""
 
 from __future__ import annotations
 

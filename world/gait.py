@@ -1,4 +1,4 @@
-"""A hand-designed eastward gait, the yardstick for learned policies (DESIGN §2).
+"""A hand-designed eastward gait, the yardstick for learned policies (docs/DESIGN.md §2).
 
 A module decides from its own Moore observation (``obs & 255``; the support bit 256 is
 ignored) and its legal mask only: no state, no position, no randomness. The rule is a

@@ -1,4 +1,4 @@
-"""Compiled lattice rules shared by every engine (DESIGN §1: one semantics, two engines).
+"""Compiled lattice rules shared by every engine (docs/DESIGN.md §1: one semantics, two engines).
 
 The lattice lives in an int32 occupancy grid indexed ``grid[x + ox, y + oy]``:
 ``0`` free, ``-1`` fixed solid (ground or terrain), ``k > 0`` module ``k - 1``.
@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from .actions import DX, DY
+from .observation import N_MOORE, SUPPORT_BIT
 
 __all__ = [
     "SUPPORT_OFF", "SUPPORT_1HOP", "SUPPORT_MULTIHOP", "RULE_FREEZE", "RULE_NO_OVERHANG",
@@ -51,7 +52,7 @@ def _vertically_supported(grid, ox, oy, x, y, mode) -> bool:
 
 @njit(cache=True)
 def lacks_support(grid, ox, oy, x, y, mode) -> bool:
-    """Not vertically supported, and neither W nor E face neighbour module is (DESIGN §2)."""
+    """Not vertically supported, and neither W nor E face neighbour module is (docs/DESIGN.md §2)."""
     if _vertically_supported(grid, ox, oy, x, y, mode):
         return False
     for dx in (-1, 1):
@@ -65,7 +66,7 @@ def observation(grid, ox, oy, x, y, support) -> int:
     """Observation index: Moore bits, plus 256 when support signals are on and the module lacks support."""
     o = observe(grid, ox, oy, x, y)
     if support != SUPPORT_OFF and lacks_support(grid, ox, oy, x, y, support):
-        o += 256
+        o += SUPPORT_BIT
     return o
 
 
@@ -138,8 +139,8 @@ def _ring_runs_ok(module) -> bool:
 def _build_tables(geo, local):
     """Every move rule reads only the Moore ring, so legality is a table over (solid, module) patterns."""
     grid = np.zeros((3, 3), dtype=np.int32)
-    for solid in range(256):
-        for module in range(256):
+    for solid in range(N_MOORE):
+        for module in range(N_MOORE):
             if module & ~solid:
                 continue
             for k in range(1, 9):
@@ -149,14 +150,14 @@ def _build_tables(geo, local):
             for d in range(1, 9):
                 if _geometric(grid, 1, 1, 0, 0, d):
                     g |= 1 << d
-            geo[solid * 256 + module] = g
-    for module in range(256):
+            geo[solid * N_MOORE + module] = g
+    for module in range(N_MOORE):
         local[module] = _ring_runs_ok(module)
 
 
-GEO = np.zeros(256 * 256, dtype=np.int64)
-"""GEO[solid * 256 + module]: bit d set when direction d passes the rail / pivot rule."""
-LOCALLY_CONNECTED = np.zeros(256, dtype=np.bool_)
+GEO = np.zeros(N_MOORE * N_MOORE, dtype=np.int64)
+"""GEO[solid * N_MOORE + module]: bit d set when direction d passes the rail / pivot rule."""
+LOCALLY_CONNECTED = np.zeros(N_MOORE, dtype=np.bool_)
 """Removing the module cannot split the robot, judged from its ring alone."""
 _build_tables(GEO, LOCALLY_CONNECTED)
 
@@ -223,7 +224,7 @@ def local_legality(grid, ox, oy, pos, i, support, rule, stamp):
     if support != SUPPORT_OFF and rule == RULE_FREEZE and lacks_support(grid, ox, oy, x, y, support):
         return 1, False
     solid, module = ring(grid, ox, oy, x, y)
-    geo = GEO[solid * 256 + module]
+    geo = GEO[solid * N_MOORE + module]
     if geo == 0:
         return 1, False
     search = False
@@ -328,7 +329,7 @@ def _overhangs_at(grid, ox, oy, pos, i, d, mode) -> bool:
 
 @njit(cache=True)
 def legal_bits(grid, ox, oy, pos, i, support, rule, queue, mark, label, stamp) -> int:
-    """Every rule of DESIGN §2: bit a set when module i may take action a (NOP always)."""
+    """Every rule of docs/DESIGN.md §2: bit a set when module i may take action a (NOP always)."""
     bits, search = local_legality(grid, ox, oy, pos, i, support, rule, stamp)
     if search and splits_robot(grid, ox, oy, pos, i, queue, mark, label, stamp):
         return 1

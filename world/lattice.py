@@ -1,4 +1,4 @@
-"""The lattice as a Python object over the compiled rules: the interface of DESIGN §10."""
+"""The lattice as a Python object over the compiled rules: the interface of docs/DESIGN.md §10."""
 
 from __future__ import annotations
 
@@ -151,7 +151,7 @@ class Lattice:
         return bool(K.lacks_support(self._grid, self._ox, self._oy, x, y, SUPPORT_MODES[mode]))
 
     def neighbors(self, i: int) -> list[int]:
-        """Face-adjacent module ids, ascending: the agreement graph of DESIGN §4."""
+        """Face-adjacent module ids, ascending: the agreement graph of docs/DESIGN.md §4."""
         i = self._check_id(i)
         x, y = self._pos[i]
         out = []

@@ -1,6 +1,6 @@
-"""Pictures of the lattice: ASCII, PNG, animated GIF and a self-contained HTML player (DESIGN §2).
+"""Pictures of the lattice: ASCII, PNG, animated GIF and a self-contained HTML player (docs/DESIGN.md §2).
 
-Rendering is kept apart from the physics (STYLE, "to avoid") and is pure like the rest of
+Rendering is kept apart from the physics and is pure like the rest of
 ``world``: every function takes plain numpy arrays and returns a ``str`` or ``bytes``; the caller
 decides where to write them. No file I/O, no clocks, and equal inputs give equal bytes.
 
@@ -215,7 +215,7 @@ def ascii_art(
     Rows run from the highest occupied y down to y = 0: ``#`` module (its id mod 10 when
     ``ids``), ``X`` terrain, ``.`` empty; then, when ``ground``, one row of ``=`` for y = -1.
     Columns cover every module and terrain cell plus ``pad`` empty columns either side.
-    With ``ids=False, ground=False, pad=0`` the text is the shape ASCII format of DESIGN §2
+    With ``ids=False, ground=False, pad=0`` the text is the shape ASCII format of docs/DESIGN.md §2
     (read back, cells shift so that the leftmost column is x = 0; ids come back row by row from
     the bottom). Lines are joined by ``\\n``, with no trailing newline.
 

@@ -1,4 +1,4 @@
-"""Initial robot shapes: ``WxH`` rectangles and ASCII art (DESIGN §2)."""
+"""Initial robot shapes: ``WxH`` rectangles and ASCII art (docs/DESIGN.md §2)."""
 
 from __future__ import annotations
 

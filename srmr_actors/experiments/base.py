@@ -145,7 +145,7 @@ class TrialRecord:
     test_runs: int
     curve_points: int
     n_stuck: int
-    """Stuck test runs out of test_runs (DESIGN §2)."""
+    """Stuck test runs out of test_runs (docs/DESIGN.md §2)."""
     stuck: list[bool]
     displacement: list[float]
     """Eastward displacement of the centre of mass per test run."""

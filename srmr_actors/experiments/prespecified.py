@@ -1,4 +1,4 @@
-"""A partially pre-specified policy (DESIGN §3): part of the reference gait written into theta.
+"""A partially pre-specified policy (docs/DESIGN.md §3): part of the reference gait written into theta.
 
 The reference gait (``world.gait``) is a preference table, ``preference_order(obs)``. We run the gait
 on the final shape, collect the observations it meets, draw a share of them, and give each drawn row

@@ -4,7 +4,7 @@ Centralized GAPS with pre-screened legal actions and no support signals (RunConf
 6 (3x2), 15 (5x3) and 20 (5x4, 4x5) modules, all with the same total number of episodes:
 - basic: learns on the final shape from the start;
 - growth: starts as a 2x2 square and grows one row or column at a time, through rectangles, to the
-  final shape (DESIGN §3); each earlier stage gets a tenth of the episodes, the final shape the rest;
+  final shape (docs/DESIGN.md §3); each earlier stage gets a tenth of the episodes, the final shape the rest;
   the shared policy simply continues from stage to stage;
 - pre-specified: the reference gait's rows for a random half of the observations the gait meets on
   the final shape are written into theta (strong preferences in the gait's order), either frozen

@@ -1,7 +1,7 @@
 """``stuck-table``: thesis Table 4.5 — stuck test runs of learned policies under exploration restrictions.
 
 Centralized (basic) GAPS learns for the scale's episodes (100,000 at full scale); each learned policy
-is tested ``test_runs`` times (10) and we count the runs that end stuck (DESIGN §2). Rows: no extra
+is tested ``test_runs`` times (10) and we count the runs that end stuck (docs/DESIGN.md §2). Rows: no extra
 restrictions; pre-screened legal actions; pre-screened + 1-hop support; pre-screened + multi-hop
 support, the support rows once per support rule (freeze, no-overhang). Columns: 15 modules (5x3) and
 20 modules (5x4 and 4x5). One learning rate for every condition: nothing is tuned per condition.

@@ -1,4 +1,4 @@
-"""Message traces (DESIGN §6): record a run to MCAP, read it back, replay, verify and render it.
+"""Message traces (docs/DESIGN.md §6): record a run to MCAP, read it back, replay, verify and render it.
 
 Pure parts (no networking): ``gaps`` (sequence gap counting), ``header`` (a message's header
 without schema checks), ``writer`` and ``reader`` (the MCAP file), ``keyexpr`` (key filters),

@@ -1,4 +1,4 @@
-"""Sequence gap counting: every sender numbers its messages on a key from 0 without gaps (DESIGN §5),
+"""Sequence gap counting: every sender numbers its messages on a key from 0 without gaps (docs/DESIGN.md §5),
 so any number a receiver never saw was lost (or sent before it listened)."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Read a trace back, complete or not: a recorder killed mid-run leaves no summary section, and a
-damaged file may hold a bad chunk; both are read up to the last complete, valid chunk (DESIGN §9).
+damaged file may hold a bad chunk; both are read up to the last complete, valid chunk (docs/DESIGN.md §9).
 
 The file is read front to back with the ``mcap`` library's StreamReader (chunk CRCs checked), so
 messages come in the order the recorder wrote them: its receive order.

@@ -1,4 +1,4 @@
-"""The recorder: one Zenoh session subscribed to ``srmr/<run>/**``, writing what arrives (DESIGN §6).
+"""The recorder: one Zenoh session subscribed to ``srmr/<run>/**``, writing what arrives (docs/DESIGN.md §6).
 
 It runs in its own process (the launcher's, or ``srmr record``), so that writing never competes
 with the world's or the modules' event loops, and it stops on request, on the world's ``stop``

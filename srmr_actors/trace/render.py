@@ -77,10 +77,10 @@ def episode_frames(trace: Trace, episode: int) -> tuple[list[np.ndarray], int]:
 class Convergence:
     """Agreement on the reward over the rounds of one episode, from the modules' agree messages."""
 
-    rounds: np.ndarray
+    round: np.ndarray
     """Round indices k."""
-    spread: np.ndarray
-    """max - min over the modules of the estimate r/w sent in round k (the disagreement)."""
+    disagreement: np.ndarray
+    """max - min over the modules of the estimate r/w sent in round k (named as in ``convergence.Convergence``)."""
     rms_error: np.ndarray
     """RMS over the modules of (estimate - mean of the round-0 values): the error to the exact mean."""
     modules: np.ndarray
@@ -115,8 +115,8 @@ def convergence_png(conv: Convergence, title: str) -> bytes:
 
     floor = 1e-16  # exact agreement would vanish from a log axis
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
-    ax.semilogy(conv.rounds, np.maximum(conv.spread, floor), "o-", label="disagreement max - min")
-    ax.semilogy(conv.rounds, np.maximum(conv.rms_error, floor), "s--", label="RMS error to the round-0 mean")
+    ax.semilogy(conv.round, np.maximum(conv.disagreement, floor), "o-", label="disagreement max - min")
+    ax.semilogy(conv.round, np.maximum(conv.rms_error, floor), "s--", label="RMS error to the round-0 mean")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("agreement round k")
     ax.set_ylabel("reward estimate")

@@ -1,4 +1,4 @@
-"""Republish a trace onto Zenoh with its original timing, like ``ros2 bag play`` (DESIGN §6).
+"""Republish a trace onto Zenoh with its original timing, like ``ros2 bag play`` (docs/DESIGN.md §6).
 
 Messages go out in recorded receive-time order, message i at ``start + (log_i - log_0) / rate``.
 The wait is an asyncio sleep to within a millisecond of the target and a spin after it; every

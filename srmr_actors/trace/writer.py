@@ -1,4 +1,4 @@
-"""The MCAP side of a recording (DESIGN §6): one channel per key, msgpack messages, run config as
+"""The MCAP side of a recording (docs/DESIGN.md §6): one channel per key, msgpack messages, run config as
 metadata, gap counts at the end. Pure file I/O: the recorder feeds it what the bus delivered.
 
 MCAP choices: message encoding ``msgpack`` (a well-known encoding of the MCAP registry) with no

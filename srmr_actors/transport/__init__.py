@@ -1,7 +1,8 @@
-"""Zenoh transport (DESIGN §5): keys, msgpack codec and schemas, delay/loss shim, asyncio bus.
+"""Zenoh transport (docs/DESIGN.md §5): keys, msgpack codec and schemas, delay/loss shim, asyncio bus.
 
 Submodules are imported explicitly (``from srmr_actors.transport.codec import decode``) so that
-pure users such as the in-process engine never load zenoh; only bus, config and pingpong do.
+pure users such as the in-process engine and the actor protocol never load zenoh: only the
+submodules that open sessions (bus, config, pingpong, router) import it.
 """
 
-__all__ = ["bus", "codec", "config", "keys", "messages", "pingpong", "shim"]
+__all__ = ["bus", "codec", "config", "keys", "messages", "pingpong", "router", "shim"]

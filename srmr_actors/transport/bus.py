@@ -1,7 +1,7 @@
 """The asyncio side of Zenoh: one session per process, samples moved onto the event loop.
 
 Zenoh calls back on its own threads; those callbacks only copy the sample and hand it to the loop
-with ``call_soon_threadsafe``, so they never block zenoh (DESIGN §5). Everything opened through a
+with ``call_soon_threadsafe``, so they never block zenoh (docs/DESIGN.md §5). Everything opened through a
 :class:`Bus` is closed when its ``async with`` block ends, whatever ends it. Actors see inboxes of
 plain tuples and outboxes that take a body dict; only this module, config.py and pingpong.py
 import zenoh.

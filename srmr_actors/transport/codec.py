@@ -1,4 +1,4 @@
-"""Msgpack wire format of every srmr message, and the receiver-side checks of DESIGN §5 and §9.
+"""Msgpack wire format of every srmr message, and the receiver-side checks of docs/DESIGN.md §5 and §9.
 
 A message is one msgpack map: the header fields ``v run ep t src seq stamp`` beside the body's
 fields. Numeric arrays travel as msgpack ``bin`` holding little-endian float64 or int32 values, so
@@ -160,7 +160,7 @@ class Schema:
 
 @dataclass(frozen=True)
 class Header:
-    """What every message carries besides its body (DESIGN §5); ``v`` is added by :func:`encode`."""
+    """What every message carries besides its body (docs/DESIGN.md §5); ``v`` is added by :func:`encode`."""
 
     run: str
     """Run id."""
@@ -311,7 +311,7 @@ def decode(
     max_bytes: int = 1 << 20,
     limits: Mapping[str, float] | None = None,
 ) -> Message:
-    """Validate and decode one payload, or raise Reject (DESIGN §9: every receiver checks first).
+    """Validate and decode one payload, or raise Reject (docs/DESIGN.md §9: every receiver checks first).
 
     Checks, in order: size, msgpack, map shape, version, header types, run, sender (``src`` in
     ``senders``), episode (``ep >= min_ep``, so stale episodes are refused), then the body: unknown,
@@ -370,7 +370,7 @@ def decode(
 
 
 class RejectCounter:
-    """Counts rejected messages per kind and logs the first of each kind only (DESIGN §9)."""
+    """Counts rejected messages per kind and logs the first of each kind only (docs/DESIGN.md §9)."""
 
     def __init__(self, logger: logging.Logger | None = None) -> None:
         self._counts: dict[RejectKind, int] = dict.fromkeys(REJECT_KINDS, 0)

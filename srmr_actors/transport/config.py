@@ -1,4 +1,4 @@
-"""The one helper that turns endpoints into a ``zenoh.Config`` (STYLE habit 1, like zenoh's common.py)."""
+"""The one helper that turns endpoints into a ``zenoh.Config``, so every session is configured alike."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Zenoh key expressions of one run, all under ``srmr/<run>/`` (DESIGN §5).
+"""Zenoh key expressions of one run, all under ``srmr/<run>/`` (docs/DESIGN.md §5).
 
 Builders refuse bad run ids and module ids, and :func:`parse` is their exact inverse, so a key seen
 on the wire maps back to one (run, kind, module) triple or is refused as foreign.

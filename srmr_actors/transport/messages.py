@@ -1,4 +1,4 @@
-"""Body schemas of the messages on each key kind (DESIGN §5), checked by :func:`codec.decode`.
+"""Body schemas of the messages on each key kind (docs/DESIGN.md §5), checked by :func:`codec.decode`.
 
 Bounds fixed by the world's rules are numbers here; bounds that depend on the run are names that
 the receiver supplies: ``decode(..., limits={"n_modules": N})`` for REWARD and AGREE. AGREE's
@@ -11,16 +11,16 @@ from __future__ import annotations
 from collections.abc import Mapping
 from types import MappingProxyType
 
+from world.actions import N_ACTIONS
+from world.observation import N_OBS_SUPPORT
+
 from .codec import F64_ARRAY, I32_ARRAY, Field, Schema
 from .keys import Kind
 
 __all__ = ["ACT", "AGREE", "CTL", "N_ACTIONS", "N_OBS", "OBS", "REWARD", "SCHEMAS", "STATS"]
 
-N_ACTIONS = 9
-"""NOP and the eight Moore directions (DESIGN §2); bit a of a legal mask is action a."""
-
-N_OBS = 512
-"""Observation indices: 256 Moore patterns times the optional support bit (DESIGN §2)."""
+N_OBS = N_OBS_SUPPORT
+"""Observation indices a message may carry: up to 512 with the support bit (docs/DESIGN.md §2)."""
 
 CTL = Schema(
     {

@@ -1,7 +1,7 @@
 """The raw Zenoh round trip between two processes, as zenoh's z_ping/z_pong measure it.
 
 No asyncio, no codec: the pong process echoes every ping from a plain zenoh callback; the ping
-side times put -> echo, blocking in the subscriber channel's ``recv`` as z_ping does. DESIGN §8
+side times put -> echo, blocking in the subscriber channel's ``recv`` as z_ping does. docs/DESIGN.md §8
 divides our episode and agreement-round times by this number, so the ratio shows what our own
 layers add.
 """

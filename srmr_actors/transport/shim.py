@@ -1,4 +1,4 @@
-"""Seeded delay/loss shim (DESIGN §5): asynchrony beyond the tens of microseconds loopback gives.
+"""Seeded delay/loss shim (docs/DESIGN.md §5): asynchrony beyond the tens of microseconds loopback gives.
 
 Each message gets a delay (fixed, uniform or exponential) and is dropped with probability
 ``loss``. Every draw consumes the same random numbers whatever its outcome (one uniform for loss,
