@@ -26,6 +26,7 @@ from .transport.bus import Bus, Outbox
 from .transport.codec import WORLD, Reject, RejectCounter, decode
 from .transport.config import zenoh_config
 from .transport.messages import ACT, STATS
+from .view.feed import FrameFeed
 from .waiting import wait_until
 
 __all__ = ["WorldService", "EpisodeRecord", "serve_world"]
@@ -83,6 +84,8 @@ class WorldService:
         self.acts = bus.subscribe(keys.module_wildcard(run, "act"))
         self.stats = bus.subscribe(keys.module_wildcard(run, "stats"))
         self.presence = bus.watch_liveliness(keys.alive_modules(run))
+        self.frames = FrameFeed(bus, run, self.shape.terrain)
+        """Live-view frames: built and sent only while a viewer subscribes."""
 
     # -- inputs ---------------------------------------------------------------------------------
     def _sender(self, key: str) -> int:
@@ -181,7 +184,9 @@ class WorldService:
         """Play one episode, send the rewards, wait for every live module's report; returns its record."""
         t0 = time.perf_counter()
         cfg = self.cfg
-        episode = WorldEpisode(cfg, self.ep, self.rng, self.alive)
+        episode = WorldEpisode(cfg, self.ep, self.rng, self.alive,
+                               on_timestep=lambda e: self.frames.show(e.episode, e.steps_done, e.lattice))
+        self.frames.show(self.ep, 0, episode.lattice)
         self.reports.clear()
         self.ctl.put(start_body(self.n), ep=self.ep, t=0)
         if self.agree_values is None:

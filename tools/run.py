@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.launcher import run_actors
 from srmr_actors.options import ActorOptions
 
-from .results import plot_curves, write_config
+from .results import claim_out, plot_curves, write_config
 
 __all__ = ["run", "check_actor_config"]
 
@@ -31,14 +32,52 @@ def check_actor_config(cfg: RunConfig) -> None:
 
 
 def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = False,
-        trace: str | Path | None = None):
+        trace: str | Path | None = None, force: bool = False, view: bool = False, view_port: int = 0):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
     ``trace``: also record every message to this MCAP file (docs/DESIGN.md §6) and report its gaps.
+    ``out`` is refused if it holds another run, unless ``force`` empties it. ``view``: serve the
+    live view beside the run (on ``view_port``, 0: a free one) and print its address.
     """
     check_actor_config(cfg)
-    out = Path(out)
+    out = claim_out(out, force)
     write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
+    with LiveView(opts, view_port) if view else contextlib.nullcontext():
+        return _run(cfg, opts, out, quiet=quiet, trace=trace)
+
+
+class LiveView:
+    """``srmr run --view``: the view server in a process of its own for the run's duration."""
+
+    def __init__(self, opts: ActorOptions, port: int, timeout: float = 30.0) -> None:
+        import multiprocessing as mp
+
+        from .view_cli import view_process
+
+        ctx = mp.get_context("spawn")
+        mine, theirs = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=view_process, args=(opts.endpoint, opts.run, port, theirs),
+                                 name="srmr-view", daemon=True)
+        self._proc.start()
+        address = mine.recv() if mine.poll(timeout) else "error: the view server did not start within 30 s"
+        if address.startswith("error"):
+            self.__exit__()
+            raise RuntimeError(f"--view: {address.removeprefix('error: ')}")
+        print(f"live view: {address} (run {opts.run}; it stops with the run)", flush=True)
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join(10)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5)
+
+
+def _run(cfg: RunConfig, opts: ActorOptions, out: Path, *, quiet: bool, trace: str | Path | None):
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
                f"({opts.procs} procs)", disable=quiet)
 
@@ -60,14 +99,28 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
         tail = rewards[-min(50, len(rewards)):].mean() if len(rewards) else float("nan")
         print(f"{len(rewards)} episodes in {result.seconds:.1f} s ({result.stop_reason}); "
               f"mean reward of the last {min(50, len(rewards))}: {tail:.3f}; reference gait {gait:.3f}")
-        rejects = sum(result.world.get("rejects", {}).values()) + sum(result.world.get("module_rejects", {}).values())
-        print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; rejected messages: {rejects}")
+        print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; {rejects_line(result.world)}")
         print(f"results in {out}/ (config.json, metrics.csv, policy.npz, learning_curve.png, world.json)")
         if trace is not None:
             from .trace_cli import summary_line
 
             print(summary_line(trace))
     return result
+
+
+def rejects_line(world: dict) -> str:
+    """The run's rejected messages, and what they mean for its results."""
+    kinds: dict[str, int] = {}
+    for counts in (world.get("rejects", {}), world.get("module_rejects", {})):
+        for kind, n in counts.items():
+            kinds[kind] = kinds.get(kind, 0) + n
+    total = sum(kinds.values())
+    if not total:
+        return "rejected messages: 0 (every message received passed its checks)"
+    by_kind = ", ".join(f"{k} {n}" for k, n in kinds.items() if n)
+    return (f"rejected messages: {total} ({by_kind}); each was ignored and changed nothing. 'episode' rejects are "
+            "late messages of an episode already finished; any other kind means a foreign or broken sender: "
+            "see world.json")
 
 
 def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path) -> None:
