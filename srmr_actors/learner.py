@@ -11,6 +11,7 @@ import numpy as np
 from world.actions import N_ACTIONS, bits_mask
 
 from .agreement import ALGORITHMS, PAIRWISE, PUSH_SUM, mix, mixing_weights, pairwise_partner
+from .agreement_vector import REWARD, WEIGHT, pack, table_blocks, vector_length
 from .config import RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update
 from .streams import module_rng
@@ -82,19 +83,22 @@ class ModuleLearner:
 class AgreementState:
     """One module's agreed estimates through the synchronous rounds of one episode.
 
-    The vector layout per module is [r, n_oa.flat, e_oa.flat] (+ the push-sum weight last); columns
-    mix independently, so it gives the in-process kernel's numbers entry for entry.
+    The vector (:mod:`.agreement_vector`) holds the reward and, for agree-all, the counter tables on
+    every row; columns mix independently, so it gives the in-process kernel's numbers entry for entry.
     """
 
     def __init__(self, alg: int, r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None) -> None:
         self.alg = alg
-        parts = [np.array([r])]
-        self.tables = n_oa is not None
-        if self.tables:
-            parts += [n_oa.ravel(), e_oa.ravel()]
+        self.agrees_on_tables = n_oa is not None
+        """Agree-all: the counter tables are agreed on beside the reward."""
+        n_rows = n_oa.shape[0] if self.agrees_on_tables else 0
+        self.x = np.empty(vector_length(n_rows * N_ACTIONS, alg == PUSH_SUM))
+        if self.agrees_on_tables:
+            pack(self.x, r, n_oa, e_oa, np.arange(n_rows), n_rows)
+        else:
+            self.x[REWARD] = r
         if alg == PUSH_SUM:
-            parts.append(np.array([1.0]))
-        self.x = np.concatenate(parts)
+            self.x[WEIGHT] = 1.0
         self._w = np.empty(4)
 
     def step(self, k: int, deg: int, nbr_degs: np.ndarray, nbr_x: list[np.ndarray], pos: tuple[int, int],
@@ -112,19 +116,19 @@ class AgreementState:
     def estimate(self) -> np.ndarray:
         """The agreed vector (push-sum: sums over weight)."""
         if self.alg == PUSH_SUM:
-            return self.x[:-1] / self.x[-1]
+            return self.x[:WEIGHT] / self.x[WEIGHT]
         return self.x
 
     def agreed_update(self, learner: ModuleLearner, alpha: float, n: int, n_obs: int) -> float:
         """Apply the learner's update from the agreed estimates; returns the agreed reward."""
         est = self.estimate()
-        r_hat = float(est[0])
-        if not self.tables:
+        r_hat = float(est[REWARD])
+        if not self.agrees_on_tables:
             learner.update(alpha * r_hat)
             return r_hat
-        size = n_obs * N_ACTIONS
-        n_hat = est[1:1 + size].reshape(n_obs, N_ACTIONS)
-        e_hat = est[1 + size:1 + 2 * size].reshape(n_obs, N_ACTIONS)
+        n_block, e_block = table_blocks(est, n_obs * N_ACTIONS)
+        n_hat = n_block.reshape(n_obs, N_ACTIONS)
+        e_hat = e_block.reshape(n_obs, N_ACTIONS)
         rows = np.nonzero((n_hat != 0).any(axis=1) | (e_hat != 0).any(axis=1))[0].astype(np.int64)
         learner.update(agreed_step(alpha, r_hat, n), n_hat, e_hat, rows)
         return r_hat
@@ -166,12 +170,14 @@ def warm_up(cfg: RunConfig) -> None:
     """Compile every kernel a module calls, on throwaway data, before the first turn's deadline runs.
 
     Touches no learner's random stream: a cold numba cache must not change what a run computes."""
-    lr = ModuleLearner(0, cfg)
+    learner = ModuleLearner(0, cfg)
     probs = np.empty(N_ACTIONS)
     for mask in (bits_mask((1 << N_ACTIONS) - 1), _ALL_LEGAL):
-        decide(lr._theta3, lr._expt3, 0, 0, mask, 0.5, probs)
-    lr.update(0.0)
-    tables = cfg.learner == "agree-all"
+        decide(learner._theta3, learner._expt3, 0, 0, mask, 0.5, probs)
+    learner.update(0.0)
+    agree_all = cfg.learner == "agree-all"
     alg = PUSH_SUM if cfg.agreement == "exact" else ALGORITHMS[cfg.agreement]
-    state = AgreementState(alg, 0.0, lr.n_oa if tables else None, lr.e_oa if tables else None)
+    state = AgreementState(alg, 0.0, learner.n_oa if agree_all else None, learner.e_oa if agree_all else None)
     state.step(0, 1, np.array([1]), [state.x.copy()], (0, 0), np.array([[1, 0]]))
+    state.agreed_update(learner, 0.0, 1, cfg.n_obs)
+    table_blocks(state.x, 0)  # as the wire form takes its views

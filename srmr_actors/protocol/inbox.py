@@ -1,7 +1,7 @@
 """Agreement values on the wire and in a module process's inbox (docs/DESIGN.md §4, §5).
 
-A module's agreement vector is [r, n_oa.flat, e_oa.flat] (+ the push-sum weight last); on the wire
-only the non-zero table entries travel. The inbox keeps what neighbours sent, by episode, sender
+A module's agreement vector (laid out in :mod:`srmr_actors.agreement_vector`) holds its reward and
+its counter tables on every row; on the wire only the non-zero table entries travel. The inbox keeps what neighbours sent, by episode, sender
 and round, and answers the questions a round asks of it: are all round-k values in, which value
 stands in for a late one, what is the freshest value a neighbour has sent.
 """
@@ -12,6 +12,7 @@ import numpy as np
 
 from world.actions import N_ACTIONS
 
+from ..agreement_vector import REWARD, WEIGHT, table_blocks, vector_length
 from ..config import RunConfig
 from ..transport.codec import Reject
 
@@ -24,23 +25,23 @@ def table_size(cfg: RunConfig) -> int:
 
 
 def vector_to_body(x: np.ndarray, deg: int, size: int, push_sum: bool) -> dict:
-    """Sparse wire form of an agreement vector: only non-zero table entries."""
-    n_part = x[1:1 + size]
-    e_part = x[1 + size:1 + 2 * size]
+    """Sparse wire form of an agreement vector whose tables hold ``size`` entries: only non-zero ones."""
+    n_part, e_part = table_blocks(x, size)
     idx = np.nonzero((n_part != 0) | (e_part != 0))[0].astype(np.int32)
-    return {"deg": deg, "r": float(x[0]), "w": float(x[-1]) if push_sum else 1.0, "idx": idx,
+    return {"deg": deg, "r": float(x[REWARD]), "w": float(x[WEIGHT]) if push_sum else 1.0, "idx": idx,
             "n_val": n_part[idx], "e_val": e_part[idx], "size": size}
 
 
 def body_to_vector(body: dict, size: int, push_sum: bool) -> np.ndarray:
     """The dense agreement vector of a wire body (the inverse of :func:`vector_to_body`)."""
-    x = np.zeros(1 + 2 * size + (1 if push_sum else 0))
-    x[0] = body["r"]
+    x = np.zeros(vector_length(size, push_sum))
+    x[REWARD] = body["r"]
+    n_part, e_part = table_blocks(x, size)
     idx = np.asarray(body["idx"], dtype=np.int64)
-    x[1 + idx] = body["n_val"]
-    x[1 + size + idx] = body["e_val"]
+    n_part[idx] = body["n_val"]
+    e_part[idx] = body["e_val"]
     if push_sum:
-        x[-1] = body["w"]
+        x[WEIGHT] = body["w"]
     return x
 
 
