@@ -1,4 +1,4 @@
-"""``srmr bench``: printed speed figures (DESIGN §8); targets are judged here, not in timed tests."""
+"""``srmr bench``: printed speed figures (docs/DESIGN.md §8); targets are judged here, not in timed tests."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ def shape_for(modules: int) -> str:
     return f"{modules // h}x{h}"
 
 
-def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False,
+def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False, tls: bool = False,
           json_path: str | None = None) -> None:
     if json_path is not None and not actors:
         raise ValueError("--json writes the actor figures; add --actors")
@@ -30,5 +30,7 @@ def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = Fal
               f"{s.decisions_per_second / 1e6:>8.2f} {s.decisions_per_second / floor:>6.2f} {s.warmup_seconds:>8.2f}")
     if actors:
         from .bench_actors import bench_actors
+        from .bench_view import bench_view
 
-        bench_actors(json_path=json_path)
+        bench_actors(tls=tls, json_path=json_path)
+        bench_view()

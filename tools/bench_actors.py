@@ -1,4 +1,4 @@
-"""Actor-engine speed against its skeletons and round trips measured in the same run (DESIGN §8)."""
+"""Actor-engine speed against its skeletons and round trips measured in the same run (docs/DESIGN.md §8)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from srmr_actors.config import RunConfig
 from srmr_actors.files import write_json
 from srmr_actors.launcher import run_actors, split_ids
 from srmr_actors.options import ActorOptions
-from srmr_actors.transport.config import free_port
+from srmr_actors.transport.certs import make_certs
+from srmr_actors.transport.config import Tls, free_port
 from srmr_actors.transport.pingpong import measure_round_trip
 from srmr_actors.transport.skeleton import Pattern, run_skeleton
 
@@ -52,12 +53,15 @@ def _fresh() -> tuple[str, str]:
     return f"bench{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
 
 
-def _timed_run(cfg: RunConfig, procs: int) -> tuple[float, float]:
+def _timed_run(cfg: RunConfig, procs: int, tls: bool = False) -> tuple[float, float]:
     """Median episode and agreement seconds of one actor run (the first episode, which pays for
     process warm-up, left out when there are more than two)."""
     run, endpoint = _fresh()
+    opts = ActorOptions(run=run, endpoint=endpoint, procs=procs)
     with tempfile.TemporaryDirectory() as out:
-        run_actors(cfg, ActorOptions(run=run, endpoint=endpoint, procs=procs), out)
+        if tls:
+            opts = opts.replace(tls=str(make_certs(Path(out) / "certs", split_ids(cfg.n_modules, procs)).directory))
+        run_actors(cfg, opts, out)
         rows = list(csv.DictReader((Path(out) / "metrics.csv").open()))
     rows = rows[1:] if len(rows) > 2 else rows
     return (float(np.median([float(r["wall_s"]) for r in rows])),
@@ -69,11 +73,20 @@ def _skeleton(cfg: RunConfig, procs: int):
     return run_skeleton(Pattern.of(cfg, split_ids(cfg.n_modules, procs), run, endpoint))
 
 
-def measure_case(case: Case, procs: int, rtt: float) -> dict:
+def _round_trip(pings: int, tls: bool, asyncio_sides: bool = False) -> float:
+    if not tls:
+        return measure_round_trip(pings, asyncio_sides=asyncio_sides).median
+    with tempfile.TemporaryDirectory() as d:
+        certs = make_certs(Path(d), [[0]])
+        cert, key = certs.files(certs.role("world"))
+        return measure_round_trip(pings, asyncio_sides=asyncio_sides, tls=Tls(certs.ca, cert, key)).median
+
+
+def measure_case(case: Case, procs: int, rtt: float, tls: bool = False) -> dict:
     """One case's figures: its skeleton right before and after the actor run, averaged."""
     cfg = case.cfg
     before = _skeleton(cfg, procs)
-    episode_s, agree_s = _timed_run(cfg, procs)
+    episode_s, agree_s = _timed_run(cfg, procs, tls)
     after = _skeleton(cfg, procs)
     skel_ep = (before.episode + after.episode) / 2
     skel_round = (before.round + after.round) / 2
@@ -96,28 +109,34 @@ def measure_case(case: Case, procs: int, rtt: float) -> dict:
     }
 
 
-def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None, *,
+def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None, *, tls: bool = False,
                  big_episodes: int = 3, steps: int = 50, rounds: int = 10, pings: int = 2000) -> dict:
     """Print the actor figures (and write them as JSON to ``json_path``); returns them.
 
-    The defaults are the benchmark; fewer episodes, steps, rounds and pings make a quick check.
+    ``tls``: the actor runs and round trips use mutual TLS with the run's access control, as
+    ``srmr run --tls`` (certificates made for the bench); the skeletons stay on plain TCP, so
+    their ratios include what TLS costs. The defaults are the benchmark; fewer episodes, steps,
+    rounds and pings make a quick check.
     """
-    rtt = measure_round_trip(pings).median
-    artt = measure_round_trip(pings, asyncio_sides=True).median
-    print(f"raw Zenoh round trip (z_ping/z_pong style, plain callbacks): median {rtt * 1e6:.0f} us")
-    print(f"asyncio <-> asyncio round trip (call_soon_threadsafe both sides): median {artt * 1e6:.0f} us")
+    over = " over mutual TLS" if tls else ""
+    rtt = _round_trip(pings, tls)
+    artt = _round_trip(pings, tls, asyncio_sides=True)
+    print(f"raw Zenoh round trip{over} (z_ping/z_pong style, plain callbacks): median {rtt * 1e6:.0f} us")
+    print(f"asyncio <-> asyncio round trip{over} (call_soon_threadsafe both sides): median {artt * 1e6:.0f} us")
+    if tls:
+        print("skeletons on plain TCP: their ratios include what TLS costs")
     print(f"{'case':>17} {'episode ms':>10} {'skeleton':>8} {'ratio':>5} {'crit.path':>9} {'ratio':>5} "
           f"{'round ms':>8} {'skel.':>5} {'ratio':>5} {'rnd/RTT':>7} {'msgs/s':>7} {'ep/s':>5}")
     results = []
     for case in _cases(episodes, big_episodes, steps, rounds):
-        r = measure_case(case, procs, rtt)
+        r = measure_case(case, procs, rtt, tls)
         results.append(r)
         print(f"{r['case']:>17} {r['episode_ms']:>10.1f} {r['skeleton_ms']:>8.1f} {r['ratio_skeleton']:>5.2f} "
               f"{r['critical_path_ms']:>9.1f} {r['ratio']:>5.2f} {r['round_ms']:>8.2f} "
               f"{r['skeleton_round_ms']:>5.2f} {r['round_ratio_skeleton']:>5.2f} {r['round_per_rtt']:>7.1f} "
               f"{r['msgs_per_s']:>7.0f} {r['episodes_per_s']:>5.1f}", flush=True)
     doc = {"rtt_us": rtt * 1e6, "asyncio_rtt_us": artt * 1e6, "procs": procs, "episodes": episodes,
-           "steps": steps, "rounds": rounds, "cases": results}
+           "steps": steps, "rounds": rounds, "tls": tls, "cases": results}
     if json_path is not None:
         write_json(json_path, doc)
     return doc

@@ -1,4 +1,4 @@
-"""Message traces (DESIGN §6): record a run to MCAP, read it back, replay, verify and render it.
+"""Message traces (docs/DESIGN.md §6): record a run to MCAP, read it back, replay, verify and render it.
 
 ``DecoderFactory`` (from ``decoder``) lets the standard ``mcap`` reader decode our messages:
 ``mcap.reader.make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()``.

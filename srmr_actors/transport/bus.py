@@ -1,11 +1,12 @@
 """The asyncio side of Zenoh: one session per process, samples moved onto the event loop.
 
 Zenoh calls back on its own threads; those callbacks only copy the sample and hand it to the loop,
-so they never block zenoh (DESIGN §5). They run on zenoh's network thread itself (not on the extra
-Python thread zenoh would put between them by default). Waking a sleeping loop is the expensive part of a message
-on a small machine (a thread wake each), so every inbox of a bus shares one :class:`_Handoff`:
-samples that arrive while a wake is already on its way ride along with it, and the loop takes the
-whole burst in one go instead of one ``call_soon_threadsafe`` per sample. Everything opened through a
+so they never block zenoh (docs/DESIGN.md §5). They run on zenoh's network thread itself (not on
+the extra Python thread zenoh would put between them by default). Waking a sleeping loop is the
+expensive part of a message on a small machine (a thread wake each), so every inbox of a bus
+shares one :class:`_Handoff`: samples that arrive while a wake is already on its way ride along
+with it, and the loop takes the whole burst in one go instead of one ``call_soon_threadsafe`` per
+sample. Everything opened through a
 :class:`Bus` is closed when its ``async with`` block ends, whatever ends it. Actors see inboxes of
 plain tuples and outboxes that take a body dict; only this module, config.py, pingpong.py and
 skeleton.py import zenoh.

@@ -4,7 +4,8 @@ No asyncio, no codec: the pong process echoes every ping from a plain zenoh call
 side times put -> echo, blocking in the subscriber channel's ``recv`` as z_ping does. With
 ``asyncio_sides`` both sides instead hand every sample to an asyncio loop with
 ``call_soon_threadsafe`` and answer from there: the floor of an exchange between two actors that
-wait on their loops. ``srmr bench --actors`` reports both beside its skeleton references (DESIGN §8).
+wait on their loops. ``srmr bench --actors`` reports both beside its skeleton references
+(docs/DESIGN.md §8).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from multiprocessing.process import BaseProcess
 
 import zenoh
 
-from .config import free_port, zenoh_config
+from .config import Tls, free_port, zenoh_config
 
 __all__ = ["RoundTrip", "measure_round_trip"]
 
@@ -45,10 +46,10 @@ class RoundTrip:
     mean: float
 
 
-def _pong(port: int, parent: Connection, asyncio_sides: bool) -> None:
+def _pong(port: int, parent: Connection, asyncio_sides: bool, tls: Tls | None = None) -> None:
     """Pong process: echo each ping (from the zenoh callback, or from an asyncio loop the callback
     hands it to) until the parent says stop or goes away."""
-    with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"])) as session:
+    with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"], tls=tls)) as session:
         pub = session.declare_publisher(_PONG, congestion_control=zenoh.CongestionControl.BLOCK)
         if not asyncio_sides:
             session.declare_subscriber(_PING, lambda sample: pub.put(sample.payload))
@@ -107,13 +108,14 @@ def _async_ping(pub: zenoh.Publisher, echoes: list, data: bytes, count: int, pro
     return asyncio.run(pings())
 
 
-def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, asyncio_sides: bool) -> list[int]:
+def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, asyncio_sides: bool,
+          tls: Tls | None) -> list[int]:
     """Ping side, as z_ping: put, then block in the subscriber channel's recv for the echo (or, with
     ``asyncio_sides``, await it on an asyncio loop)."""
     matched = threading.Event()
     done = threading.Event()
     progress = [time.monotonic()]
-    with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+    with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"], tls=tls)) as session:
         echoes: list = [lambda: None]
         sub = session.declare_subscriber(_PONG, lambda _sample: echoes[0]()) if asyncio_sides \
             else session.declare_subscriber(_PONG)
@@ -149,10 +151,12 @@ def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, asyncio_
 
 
 def measure_round_trip(
-    n: int = 1000, port: int | None = None, *, warmup: int = 100, size: int = 64, asyncio_sides: bool = False
+    n: int = 1000, port: int | None = None, *, warmup: int = 100, size: int = 64,
+    asyncio_sides: bool = False, tls: Tls | None = None
 ) -> RoundTrip:
     """Time ``n`` ping-pongs of ``size`` bytes after ``warmup`` unmeasured ones (with
-    ``asyncio_sides``, between two asyncio loops fed by call_soon_threadsafe).
+    ``asyncio_sides``, between two asyncio loops fed by call_soon_threadsafe; over mutual TLS with
+    ``tls``, both sides showing the same certificate).
 
     Pong runs in a process started with the 'spawn' method, listening on tcp/127.0.0.1:``port``
     (a free port if None); it is always terminated before this returns or raises.
@@ -164,7 +168,7 @@ def measure_round_trip(
     ctx = multiprocessing.get_context("spawn")
     # A pipe, not multiprocessing.Event: Event.set() deadlocks once a waiting process was killed.
     here, there = ctx.Pipe()
-    pong = ctx.Process(target=_pong, args=(port, there, asyncio_sides), name="srmr-pong", daemon=True)
+    pong = ctx.Process(target=_pong, args=(port, there, asyncio_sides, tls), name="srmr-pong", daemon=True)
     pong.start()
     there.close()
     try:
@@ -173,7 +177,7 @@ def measure_round_trip(
             if not pong.is_alive() or time.monotonic() > deadline:
                 raise RuntimeError(f"pong process is not ready on port {port} (exit code {pong.exitcode})")
         here.recv()
-        samples = _ping(port, n, warmup, size, pong, asyncio_sides)
+        samples = _ping(port, n, warmup, size, pong, asyncio_sides, tls)
     finally:
         here.close()  # pong's recv() ends with EOFError: it closes its session and exits
         pong.join(2.0)
