@@ -106,6 +106,7 @@ class ModuleActor:
             r_used = self.core.update(ep, reward, agreement)
         if self.ep % host.opts.checkpoint_every == 0 and self.mid == min(host.actors):
             host.checkpoint()
+        host.bus.flush()  # the last round's value goes out before the report that counts it
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1
         self.stats_out.put(self.core.report(r_used, rejects=host.rejects.total, agree_s=self.agree_s, sent=sent,
                                             agree_sent=self.agree_out.sent), ep=ep, t=0)

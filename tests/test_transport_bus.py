@@ -167,6 +167,23 @@ async def test_a_handler_answers_on_the_zenoh_thread_and_passes_the_rest_on(
     assert "failed on a zenoh thread" in caplog.text and len(turns) == 0
 
 
+async def test_outboxes_sending_together_go_out_at_the_end_of_the_loop_iteration(world: Bus, module: Bus) -> None:
+    inbox = await _ready_pair(world, module, keys.agree(RUN, 0))
+    outs = [module.publisher(keys.agree(RUN, 0), src=i, run=RUN, together=True) for i in (0, 1)]
+    for t in range(3):
+        for out in outs:
+            out.put(AGREE_BODY, ep=0, t=t)
+    assert [out.sent for out in outs] == [0, 0]  # held for the end of this iteration
+    await asyncio.sleep(0)
+    assert [out.sent for out in outs] == [3, 3]
+    outs[0].put(AGREE_BODY, ep=0, t=3)
+    module.flush()  # before a message that must follow it
+    assert outs[0].sent == 4
+    got = [decode(r.payload, AGREE, run=RUN, senders={0, 1}, limits={"n_modules": N_MODULES})
+           for r in await _collect(inbox, 7, timeout=5)]
+    assert [(m.src, m.t) for m in got] == [(0, 0), (1, 0), (0, 1), (1, 1), (0, 2), (1, 2), (0, 3)]
+
+
 async def test_get_times_out(world: Bus) -> None:
     inbox = world.subscribe(keys.act(RUN, 0))
     with pytest.raises(TimeoutError):

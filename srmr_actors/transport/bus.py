@@ -432,6 +432,12 @@ class Bus:
             raise RuntimeError("the bus is not open; use it inside 'async with Bus(config) as bus'")
         return session, self._handoff
 
+    def flush(self) -> None:
+        """Send now what outboxes made with ``together`` hold for the end of this loop iteration
+        (before a message that must follow them, such as a report counting them)."""
+        if self._together is not None:
+            self._together.flush()
+
     @property
     def wakes(self) -> int:
         """Thread hand-offs onto the loop so far: at most one per sample, fewer when samples come in bursts."""
