@@ -6,12 +6,33 @@ import csv
 import io
 import json
 import os
+import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_atomic", "write_json", "write_csv"]
+__all__ = ["write_atomic", "write_json", "write_csv", "check_writable"]
+
+MIN_FREE_BYTES = 64 << 20
+"""Free space a results directory needs before a run starts (policies and checkpoints are a few MiB)."""
+
+
+def check_writable(out: str | Path, min_free: int = MIN_FREE_BYTES) -> Path:
+    """Create ``out`` if needed and prove a file can be written there, before any work starts;
+    ValueError with one line (a file in the way, no permission, a full disk) otherwise."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"results directory {out} is an existing file; choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / ".srmr-write-test", b"ok").unlink()
+        free = shutil.disk_usage(out).free
+    except OSError as exc:
+        raise ValueError(f"results directory {out} is not writable: {exc.strerror}") from None
+    if free < min_free:
+        raise ValueError(f"results directory {out}: only {free >> 20} MiB free, need {min_free >> 20} MiB")
+    return out
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> Path:
@@ -19,8 +40,12 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
+    try:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:  # a full disk or an interrupt: no .tmp survives
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

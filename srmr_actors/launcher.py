@@ -8,12 +8,15 @@ the same results directory as ``srmr learn``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import multiprocessing as mp
 import os
 import signal
+import sys
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +26,7 @@ import numpy as np
 from .config import RunConfig
 from .options import ActorOptions
 
-__all__ = ["ActorRun", "run_actors", "split_ids", "world_process", "modules_process", "merge_parts",
+__all__ = ["ActorRun", "RunFailed", "run_actors", "check_before_launch", "serve_world_files", "host_modules_files", "split_ids", "world_process", "modules_process", "merge_parts",
            "agreement_history", "learn_over_zenoh"]
 
 log = logging.getLogger("srmr.launcher")
@@ -36,6 +39,10 @@ def split_ids(n: int, procs: int) -> list[list[int]]:
     return [list(range(bounds[k], bounds[k + 1])) for k in range(procs)]
 
 
+class RunFailed(RuntimeError):
+    """A run, or one part of it, ended otherwise than by finishing; the message is the line to show."""
+
+
 def _quiet_interrupts() -> None:
     """Children stop when the launcher tells them to, not on the terminal's Ctrl-C."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -45,18 +52,42 @@ def _stop_on_sigterm(loop: asyncio.AbstractEventLoop, task: asyncio.Task) -> Non
     loop.add_signal_handler(signal.SIGTERM, task.cancel)
 
 
-def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[float] | None = None) -> None:
-    """Process entry: run the world service, write metrics.csv and world.json (also when stopped)."""
+def _as_child(part: str, out: str, body: Callable[[], None]) -> None:
+    """A child process's body: a failure becomes one line in out/<part>.error (the traceback of an
+    unexpected one below it, for the record) and exit status 1, never a traceback on the terminal."""
     _quiet_interrupts()
+    logging.basicConfig(level=logging.WARNING, format=f"srmr {part}: %(message)s")
+    try:
+        body()
+    except RunFailed as exc:
+        _write_error(out, part, str(exc))
+        sys.exit(1)
+    except Exception as exc:  # a bug or the machine: still one line, and the details on disk
+        _write_error(out, part, f"{part} crashed: {type(exc).__name__}: {exc}", traceback.format_exc())
+        sys.exit(1)
+
+
+def _write_error(out: str, part: str, line: str, details: str = "") -> None:
+    with contextlib.suppress(OSError):
+        Path(out, f"{part}.error").write_text(line.replace("\n", " ") + "\n" + details)
+
+
+def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree_values: list[float] | None = None,
+                      secret: str | None = None) -> str:
+    """Run the world service, writing metrics.csv and world.json as it goes (and when stopped);
+    returns why it stopped, or raises RunFailed (endpoint taken, timeouts, results not writable)."""
     from .files import write_csv, write_json
+    from .transport.auth import Security
+    from .transport.config import listen_refusal
     from .world_service import serve_world
 
-    cfg = RunConfig.from_dict(json.loads(cfg_json))
-    opts = ActorOptions(**json.loads(opts_json))
+    refusal = listen_refusal(opts.endpoint)
+    if refusal:
+        raise RunFailed(f"world: {refusal}")
     out_dir = Path(out)
     state: dict = {}
 
-    def checkpoint(world, rec=None) -> None:
+    def checkpoint(world) -> None:
         recs = world.records
         write_csv(out_dir / "metrics.csv", {
             "episode": [r.episode for r in recs], "reward": [r.reward for r in recs],
@@ -69,6 +100,7 @@ def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[fl
             "episodes_done": len(recs), "stop_reason": world.stop_reason, "rejects": world.rejects.as_dict(),
             "module_rejects": sum(world.module_rejects.values()), "messages_sent": world.messages_sent,
             "alive_at_end": sorted(world.s.alive), "modules": world.n, "deaths": world.deaths,
+            "run": opts.run, "endpoint": opts.endpoint,
         })
 
     def on_episode(world, rec) -> None:
@@ -76,40 +108,74 @@ def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[fl
         if rec.episode % opts.checkpoint_every == 0:
             checkpoint(world)
 
-    async def main() -> None:
+    async def main() -> str:
         task = asyncio.current_task()
         _stop_on_sigterm(asyncio.get_running_loop(), task)
         world = None
         try:
             values = None if agree_values is None else np.array(agree_values, dtype=np.float64)
-            world = await serve_world(cfg, opts, on_episode, values)
+            security = Security(secret, "world", opts.run) if secret else None
+            world = await serve_world(cfg, opts, on_episode, values, security)
+            return world.stop_reason
         finally:
             world = world or state.get("world")
             if world is not None:
                 checkpoint(world)
 
     try:
-        asyncio.run(main())
-    except (asyncio.CancelledError, TimeoutError) as exc:
-        (out_dir / "world.error").write_text(f"{type(exc).__name__}: {exc}\n")
+        return asyncio.run(main())
+    except asyncio.CancelledError:
+        return "interrupted"
+    except (TimeoutError, ConnectionError) as exc:
+        raise RunFailed(str(exc)) from None
+    except OSError as exc:
+        raise RunFailed(f"world: cannot write the results in {out}: {exc.strerror} ({exc.filename})") from None
 
 
-def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str) -> None:
-    """Process entry: host module actors ``ids`` until the world stops."""
-    _quiet_interrupts()
-    from .module_actor import host_modules
+def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[float] | None = None,
+                  secret: str | None = None) -> None:
+    """Process entry: the world service; exit status 1 (and out/world.error) unless it finished."""
+    def body() -> None:
+        reason = serve_world_files(RunConfig.from_dict(json.loads(cfg_json)), ActorOptions(**json.loads(opts_json)),
+                                   out, agree_values, secret)
+        if reason != "finished":
+            raise RunFailed(reason)
 
-    cfg = RunConfig.from_dict(json.loads(cfg_json))
-    opts = ActorOptions(**json.loads(opts_json))
+    _as_child("world", out, body)
 
-    async def main() -> None:
+
+def host_modules_files(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path,
+                       secret: str | None = None) -> str:
+    """Host module actors ``ids`` until the world stops; returns the world's reason or raises RunFailed."""
+    from .module_actor import JoinRefused, host_modules
+    from .transport.auth import Security
+
+    name = f"modules {ids[0]}-{ids[-1]}" if len(ids) > 1 else f"module {ids[0]}"
+
+    async def main() -> str:
         _stop_on_sigterm(asyncio.get_running_loop(), asyncio.current_task())
-        await host_modules(cfg, opts, ids, Path(out))
+        security = Security(secret, "modules", opts.run) if secret else None
+        return await host_modules(cfg, opts, ids, Path(out), security)
 
     try:
-        asyncio.run(main())
-    except (asyncio.CancelledError, TimeoutError):
-        pass
+        return asyncio.run(main())
+    except asyncio.CancelledError:
+        return "interrupted"
+    except (JoinRefused, TimeoutError, ConnectionError) as exc:
+        raise RunFailed(f"{name}: {exc}") from None
+    except OSError as exc:
+        raise RunFailed(f"{name}: cannot write the policies in {out}: {exc.strerror} ({exc.filename})") from None
+
+
+def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str, secret: str | None = None) -> None:
+    """Process entry: module actors ``ids``; exit status 1 (and out/modules-ID.error) unless the run finished."""
+    def body() -> None:
+        reason = host_modules_files(RunConfig.from_dict(json.loads(cfg_json)), ActorOptions(**json.loads(opts_json)),
+                                    ids, out, secret)
+        if reason not in ("finished", "interrupted"):
+            raise RunFailed(f"modules {ids[0]}-{ids[-1]}: {reason}")
+
+    _as_child(f"modules-{ids[0]:05d}", out, body)
 
 
 def merge_parts(out: Path, n: int) -> tuple[np.ndarray, dict[str, int], dict[int, int]]:
@@ -133,24 +199,31 @@ def merge_parts(out: Path, n: int) -> tuple[np.ndarray, dict[str, int], dict[int
 
 @dataclass(frozen=True)
 class ActorRun:
-    """What a finished actor run left behind."""
+    """What an actor run left behind, finished or not."""
 
     out: Path
-    theta: np.ndarray
+    theta: np.ndarray | None
     rewards: np.ndarray
     stop_reason: str
     world: dict
     seconds: float
+    failure: str = ""
+    """Empty if every part finished; else the one line that says what went wrong first."""
+    files: tuple[str, ...] = ()
+    """The results files the run left in ``out`` (names), for the summary."""
 
 
-async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], None], stop: asyncio.Event) -> None:
+async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], None], stop: asyncio.Event,
+                          secret: str | None) -> None:
     from .transport import keys
+    from .transport.auth import Security
     from .transport.bus import Bus
     from .transport.codec import WORLD, Reject, decode
     from .transport.config import zenoh_config
     from .transport.messages import CTL
 
-    async with Bus(zenoh_config(connect=[opts.endpoint])) as bus:
+    security = Security(secret, "observer", opts.run) if secret else None
+    async with Bus(zenoh_config(connect=[opts.endpoint], security=security)) as bus:
         inbox = bus.subscribe(keys.world_ctl(opts.run))
         while not stop.is_set():
             try:
@@ -162,12 +235,28 @@ async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], Non
                 on_end(m.ep, m.body.get("reward", 0.0))
 
 
+def check_before_launch(opts: ActorOptions, out: Path) -> None:
+    """What would fail later, refused now with one line and before any process starts: a bad or
+    taken endpoint, a results directory that cannot be written."""
+    from .files import check_writable
+    from .transport.config import listen_refusal
+
+    refusal = listen_refusal(opts.endpoint)  # ValueError for tls/..., localhost, port 174813
+    if refusal:
+        raise RunFailed(refusal)
+    check_writable(out)
+
+
 def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
                on_end: Callable[[int, float], None] | None = None,
                kill_after: tuple[int, float] | None = None,
                agree_values: np.ndarray | None = None,
-               trace: str | Path | None = None) -> ActorRun:
+               trace: str | Path | None = None,
+               secure: bool = True) -> ActorRun:
     """Start the world and the module processes, wait for the end, merge results into ``out``.
+
+    ``secure``: the run gets a fresh secret, handed to every child as a spawn argument, and its
+    sessions authenticate with it (transport/auth.py): a process without it cannot connect.
 
     ``trace=FILE`` records every message of the run to an MCAP file (``srmr run --trace``): the
     recorder process reaches the world before the modules start (they bootstrap through it, so
@@ -175,15 +264,21 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
 
     ``kill_after=(process index, episode)`` kills that module process with SIGKILL once the episode
     has ended (fault tests); the kill time goes into world.json as ``killed_at``.
+
+    Whatever ends the run, the results of every completed episode are written; a part that failed
+    is named in ``ActorRun.failure`` (KeyboardInterrupt is re-raised after the results are written).
     """
+    from .transport.auth import new_secret
+
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in (out / "parts").glob("*.npz") if (out / "parts").exists() else ():
+    check_before_launch(opts, out)
+    for stale in [*out.glob("*.error"), *((out / "parts").glob("*.npz") if (out / "parts").exists() else ())]:
         stale.unlink()
+    secret = new_secret() if secure else None
     ctx = mp.get_context("spawn")
     cfg_json, opts_json = cfg.to_json(), opts.to_json()
     values = None if agree_values is None else [float(v) for v in agree_values]
-    world = ctx.Process(target=world_process, args=(cfg_json, opts_json, str(out), values), name="srmr-world")
+    world = ctx.Process(target=world_process, args=(cfg_json, opts_json, str(out), values, secret), name="srmr-world")
     blocks = split_ids(cfg.n_modules, opts.procs)
     # --trace: the module processes bootstrap through the recorder's listener (trace/recorder.py)
     trace_listen = None
@@ -192,7 +287,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
 
         trace_listen = f"tcp/127.0.0.1:{free_port()}"
     mods_json = opts_json if trace_listen is None else opts.replace(endpoint=trace_listen).to_json()
-    mods = [ctx.Process(target=modules_process, args=(cfg_json, mods_json, ids, str(out)),
+    mods = [ctx.Process(target=modules_process, args=(cfg_json, mods_json, ids, str(out), secret),
                         name=f"srmr-modules-{ids[0]}") for ids in blocks]
     t0 = time.perf_counter()
     world.start()
@@ -203,7 +298,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
 
         try:
             recorder = RecorderProcess(ctx, trace, opts.run, opts.endpoint, trace_listen,
-                                       {"config": cfg_json, "options": opts_json}, opts.startup_timeout)
+                                       {"config": cfg_json, "options": opts_json}, opts.startup_timeout, secret)
         except BaseException:
             world.kill()
             world.join(5)
@@ -215,10 +310,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     interrupted = False
     killed: dict = {}
     try:
-        if on_end is not None or kill_after is not None:
-            asyncio.run(_supervise(opts, world, mods, on_end, kill_after, killed))
-        else:
-            world.join()
+        asyncio.run(_supervise(opts, world, mods, on_end, kill_after, killed, secret))
     except KeyboardInterrupt:
         interrupted = True
         for p in procs:
@@ -235,12 +327,14 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
         if recorder is not None:  # --trace: after everyone else, so it has the world's stop too
             recorder.stop()
     seconds = time.perf_counter() - t0
+    result = _collect(cfg, out, seconds, killed, world, dict(zip([b[0] for b in blocks], mods)), blocks)
     if interrupted:
         raise KeyboardInterrupt
-    return _collect(cfg, out, seconds, killed)
+    return result
 
 
-async def _supervise(opts, world, mods, on_end, kill_after, killed: dict) -> None:
+async def _supervise(opts, world, mods, on_end, kill_after, killed: dict, secret: str | None) -> None:
+    """Until the world process ends: progress from its control key, and the fault tests' kill."""
     stop = asyncio.Event()
 
     def ended(ep: int, reward: float) -> None:
@@ -250,35 +344,77 @@ async def _supervise(opts, world, mods, on_end, kill_after, killed: dict) -> Non
             mods[kill_after[0]].kill()
             killed["killed_at"] = time.time()
 
-    watcher = asyncio.create_task(_watch_progress(opts, ended, stop))
+    watcher = asyncio.create_task(_watch_progress(opts, ended, stop, secret)) \
+        if on_end is not None or kill_after is not None else None
     try:
         while world.is_alive():
             await asyncio.sleep(0.05)
     finally:
         stop.set()
-        await asyncio.gather(watcher, return_exceptions=True)
+        if watcher is not None:
+            await asyncio.gather(watcher, return_exceptions=True)
 
 
-def _collect(cfg: RunConfig, out: Path, seconds: float, extra: dict) -> ActorRun:
+def _died(proc) -> str:
+    code = proc.exitcode
+    if code is not None and code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exit status {code}"
+
+
+def _failure(out: Path, world, mods: dict[int, object], blocks: list[list[int]], world_info: dict) -> str:
+    """The first thing that went wrong, in one line: the world's error, else a module process's."""
+    def first_line(path: Path) -> str:
+        return path.read_text().splitlines()[0] if path.exists() and path.read_text().strip() else ""
+
+    world_error = first_line(out / "world.error")
+    if world_error:
+        return world_error
+    if world.exitcode != 0:
+        done = world_info.get("episodes_done", 0)
+        return f"the world service died ({_died(world)}) after {done} episodes"
+    for ids in blocks:
+        proc = mods[ids[0]]
+        line = first_line(out / f"modules-{ids[0]:05d}.error")
+        if line:
+            return line
+        if proc.exitcode != 0:
+            death = world_info.get("deaths", {}).get(str(ids[0]), {})
+            when = f" during episode {death['episode']}" if "episode" in death else ""
+            return f"modules {ids[0]}-{ids[-1]} died ({_died(proc)}){when}; their policies are their last checkpoint"
+    return ""
+
+
+def _collect(cfg: RunConfig, out: Path, seconds: float, extra: dict, world_proc, mods: dict,
+             blocks: list[list[int]]) -> ActorRun:
+    """Merge what the parts wrote into the results directory, whatever ended the run."""
     from .files import write_json
     from .policy import save_policy
 
-    error = out / "world.error"
     world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
-    if error.exists() and not world.get("episodes_done"):
-        raise RuntimeError(f"the world service failed: {error.read_text().strip()}")
+    failure = _failure(out, world_proc, mods, blocks, world)
     theta = None
-    if (out / "parts").exists():
-        theta, module_rejects, episodes = merge_parts(out, cfg.n_modules)
-        save_policy(out / "policy.npz", theta, cfg)
-        world["module_rejects"] = module_rejects
-        world["policy_episodes"] = episodes
+    if (out / "parts").exists() and any((out / "parts").glob("modules-*.npz")):
+        try:
+            theta, module_rejects, episodes = merge_parts(out, cfg.n_modules)
+        except RuntimeError as exc:
+            failure = failure or str(exc)
+        else:
+            save_policy(out / "policy.npz", theta, cfg)
+            world["module_rejects"] = module_rejects
+            world["policy_episodes"] = episodes
+            done = world.get("episodes_done", 0)
+            stale = {i: ep for i, ep in episodes.items() if ep < done}
+            if stale:
+                world["stale_policies"] = {str(i): ep for i, ep in sorted(stale.items())}
     world.update(extra)
     if world:
         write_json(out / "world.json", world)
     rewards = np.loadtxt(out / "metrics.csv", delimiter=",", skiprows=1, usecols=1, ndmin=1) \
         if (out / "metrics.csv").exists() else np.array([])
-    return ActorRun(out, theta, rewards, world.get("stop_reason", ""), world, seconds)
+    files = tuple(name for name in ("config.json", "metrics.csv", "policy.npz", "world.json")
+                  if (out / name).exists())
+    return ActorRun(out, theta, rewards, world.get("stop_reason", ""), world, seconds, failure, files)
 
 
 def agreement_history(out: str | Path) -> np.ndarray:
@@ -290,10 +426,8 @@ def agreement_history(out: str | Path) -> np.ndarray:
 def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", procs: int = 2,
                      progress: Callable[[int], None] | None = None) -> ActorRun:
     """One learning run of the actor engine on a fresh port and run id (experiments use it like train)."""
-    import uuid
-
-    from .transport.config import free_port
-
-    opts = ActorOptions(run=f"x{uuid.uuid4().hex[:10]}", endpoint=f"tcp/127.0.0.1:{free_port()}", procs=procs,
-                        delay=delay)
-    return run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None)
+    opts = ActorOptions.private(procs=procs, delay=delay)
+    result = run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None)
+    if result.failure:
+        raise RunFailed(f"actor run in {out}: {result.failure}")
+    return result

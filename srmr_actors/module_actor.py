@@ -25,8 +25,10 @@ from .config import RunConfig
 from .files import write_atomic
 from .learner import AgreementState, ModuleLearner, RobustPushSum, warm_up
 from .options import ActorOptions
+from .private import config_digest
 from .streams import shim_seed
 from .transport import keys
+from .transport.auth import Security
 from .transport.bus import Bus, Received
 from .transport.codec import WORLD, Reject, RejectCounter, decode
 from .transport.config import zenoh_config
@@ -34,7 +36,7 @@ from .transport.messages import AGREE, CTL, OBS, REWARD
 from .transport.shim import Shim, parse_delay
 from .waiting import wait_until
 
-__all__ = ["ModuleActor", "ModuleHost", "host_modules", "vector_to_body", "body_to_vector"]
+__all__ = ["ModuleActor", "ModuleHost", "JoinRefused", "host_modules", "vector_to_body", "body_to_vector"]
 
 log = logging.getLogger("srmr.modules")
 
@@ -314,6 +316,23 @@ class ModuleHost:
                 self.stopped.set()
                 return
 
+    async def wait_for_world(self) -> None:
+        """The world of this run computing this config, or JoinRefused saying what is there instead."""
+        run, digest = self.opts.run, config_digest(self.cfg)
+        if await self.bus.wait_alive(keys.world_config(run, digest), self.opts.startup_timeout):
+            return
+        where = f"at {self.opts.endpoint}"
+        if await self.bus.alive_now(keys.alive_world(run)):
+            theirs = [k.rsplit("/", 1)[-1] for k in await self.bus.alive_now(keys.world_configs(run))]
+            raise JoinRefused(f"the world of run {run!r} {where} computes another config (digest "
+                              f"{', '.join(theirs) or '?'}, ours {digest}): start both with the same flags")
+        others = sorted(k.split("/")[1] for k in await self.bus.alive_now(keys.any_world()))
+        if others:
+            raise JoinRefused(f"the world {where} serves run {', '.join(map(repr, others))}, not {run!r}: "
+                              f"give the world's --run-id")
+        raise JoinRefused(f"no world service of run {run!r} {where} within {self.opts.startup_timeout}s "
+                          f"(is it running, with the same secret?)")
+
     async def wait_for_mesh(self) -> None:
         """Seeing every module's token means a direct session to every module process exists."""
         seen: set[str] = set()
@@ -350,9 +369,14 @@ def save_parts(path: Path, host: ModuleHost) -> None:
     write_atomic(path, buf.getvalue())
 
 
-async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: Path) -> str:
+class JoinRefused(RuntimeError):
+    """No world of this run and config to join; the message says what was found instead."""
+
+
+async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: Path,
+                       security: Security | None = None) -> str:
     """Run the module actors ``ids`` until the world stops; their policies go to out/parts/."""
-    async with Bus(zenoh_config(connect=[opts.endpoint])) as bus:
+    async with Bus(zenoh_config(connect=[opts.endpoint], security=security)) as bus:
         with contextlib.ExitStack() as tokens:
             warm_up(cfg)
             host = ModuleHost(cfg, opts, ids, bus, out)
@@ -360,6 +384,7 @@ async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
                 tokens.enter_context(bus.token(keys.alive_module(opts.run, mid)))
             tasks: list[asyncio.Task] = []
             try:
+                await host.wait_for_world()
                 await host.wait_for_mesh()
                 tasks = [asyncio.create_task(c) for c in (host.serve_agree(), host.serve_ctl(), host.watch_world())]
                 for actor in host.actors.values():
@@ -372,5 +397,6 @@ async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
                 for t in tasks:
                     t.cancel()
                 await asyncio.gather(*tasks, return_exceptions=True)
-                host.checkpoint()
+                if tasks:  # joined: what it learned is saved; a refused process writes nothing
+                    host.checkpoint()
             return host.stop_reason

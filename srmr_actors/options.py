@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, replace
 
 from .transport.keys import check_run
@@ -18,9 +19,11 @@ class ActorOptions:
     """Endpoints, processes, deadlines and the delay/loss shim of one actor run."""
 
     run: str = "srmr"
-    """Run id: every key lives under srmr/<run>/."""
+    """Run id: every key lives under srmr/<run>/ (the default of hand-started processes;
+    launched runs take a fresh one, see :meth:`private`)."""
     endpoint: str = "tcp/127.0.0.1:7447"
-    """Where the world service listens; module processes connect to it."""
+    """Where the world service listens; module processes connect to it (default of hand-started
+    processes; launched runs take a free port)."""
     procs: int = 2
     """Module processes (module actors are spread over them as asyncio tasks)."""
     turn_deadline: float = 2.0
@@ -54,8 +57,22 @@ class ActorOptions:
         if self.on_death not in ON_DEATH:
             raise ValueError(f"on-death {self.on_death!r}: use continue or stop")
         for name in ("turn_deadline", "round_deadline", "barrier_deadline", "startup_timeout", "free_tick"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name.replace('_', '-')} {getattr(self, name)}: must be positive")
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name.replace('_', '-')} {value}: must be a positive, finite number")
+
+    def fresh(self) -> "ActorOptions":
+        """These options under a fresh run id, on a free loopback port (DESIGN §5)."""
+        from .private import fresh_run_id
+        from .transport.config import free_port
+
+        return self.replace(run=fresh_run_id(), endpoint=f"tcp/127.0.0.1:{free_port()}")
+
+    @classmethod
+    def private(cls, run: str | None = None, endpoint: str | None = None, **changes: object) -> "ActorOptions":
+        """Options of a launched run: a fresh run id and a free loopback port unless given."""
+        opts = cls(**changes).fresh()
+        return opts.replace(run=run or opts.run, endpoint=endpoint or opts.endpoint)
 
     def replace(self, **changes: object) -> "ActorOptions":
         return replace(self, **changes)

@@ -20,8 +20,10 @@ from world import Lattice, turn_order
 
 from .config import RunConfig
 from .options import ActorOptions
+from .private import config_digest
 from .streams import world_rng
 from .transport import keys
+from .transport.auth import Security
 from .transport.bus import Bus, Outbox
 from .transport.codec import WORLD, Reject, RejectCounter, decode
 from .transport.config import zenoh_config
@@ -279,10 +281,13 @@ class WorldService:
 
 
 async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
-                      agree_values: np.ndarray | None = None) -> WorldService:
-    """Listen on opts.endpoint, wait for every module, play cfg.episodes episodes, then stop them."""
-    async with Bus(zenoh_config(listen=[opts.endpoint])) as bus:
-        with bus.token(keys.alive_world(opts.run)):
+                      agree_values: np.ndarray | None = None, security: Security | None = None) -> WorldService:
+    """Listen on opts.endpoint, wait for every module, play cfg.episodes episodes, then stop them.
+
+    Beside its token the world holds one naming its config digest: modules join only a world that
+    computes what they compute."""
+    async with Bus(zenoh_config(listen=[opts.endpoint], security=security)) as bus:
+        with bus.token(keys.alive_world(opts.run)), bus.token(keys.world_config(opts.run, config_digest(cfg))):
             world = WorldService(cfg, opts, bus, agree_values)
             tasks = [asyncio.create_task(c) for c in (world.serve_acts(), world.serve_stats(), world.watch_modules())]
             reason = "finished"

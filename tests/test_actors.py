@@ -77,8 +77,8 @@ def test_foreign_garbage_changes_nothing_and_is_counted(tmp_path, opts):
     cfg = small(episodes=8)
     foreign = subprocess.Popen([sys.executable, str(HERE / "foreign_publisher.py"), opts.endpoint, opts.run,
                                 str(cfg.n_modules), "120"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        result = run_actors(cfg, opts, tmp_path)
+    try:  # unauthenticated, so the foreign process can connect: the receivers' checks are what is tested
+        result = run_actors(cfg, opts, tmp_path, secure=False)
         out, err = foreign.communicate(timeout=60)
     finally:
         foreign.kill()

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,9 +13,8 @@ import numpy as np
 from srmr_actors.agreement import mixing_matrix
 from srmr_actors.config import RunConfig
 from srmr_actors.convergence import Convergence, convergence, second_eigenvalue_modulus
-from srmr_actors.launcher import agreement_history, run_actors
+from srmr_actors.launcher import RunFailed, agreement_history, run_actors
 from srmr_actors.options import ActorOptions
-from srmr_actors.transport.config import free_port
 
 from .flags import add_actor_flags, add_flags, config_from_args, options_from_args
 from .results import write_atomic, write_config, write_csv
@@ -65,7 +63,9 @@ class AgreeRow:
 
 def agree_once(cfg: RunConfig, opts: ActorOptions, values: np.ndarray, out: Path, eps: float) -> tuple[AgreeRow, Convergence]:
     """One agreement among real module processes; writes agree.csv and convergence.png into ``out``."""
-    run_actors(cfg, opts, out, agree_values=values)
+    result = run_actors(cfg, opts, out, agree_values=values)
+    if result.failure:
+        raise RunFailed(result.failure)
     conv = convergence(agreement_history(out), values)
     with (out / "metrics.csv").open() as f:
         messages = int(list(csv.DictReader(f))[-1]["agree_messages"])
@@ -136,7 +136,7 @@ def agree(cfg: RunConfig, opts: ActorOptions, out: Path, *, init: str, eps: floa
     rows, convs = [], {}
     for alg in algorithms:
         for name, value in settings:
-            run_opts = opts.replace(run=f"agree{uuid.uuid4().hex[:8]}", endpoint=f"tcp/127.0.0.1:{free_port()}")
+            run_opts = opts.fresh()
             if name == "delay":
                 run_opts = run_opts.replace(delay=value)
             elif name == "loss":

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import tempfile
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,6 @@ import numpy as np
 from srmr_actors.config import RunConfig
 from srmr_actors.launcher import run_actors
 from srmr_actors.options import ActorOptions
-from srmr_actors.transport.config import free_port
 from srmr_actors.transport.pingpong import measure_round_trip
 
 __all__ = ["bench_actors", "critical_path_exchanges"]
@@ -27,7 +25,7 @@ def critical_path_exchanges(cfg: RunConfig) -> float:
 
 
 def _timed_run(cfg: RunConfig, procs: int) -> dict:
-    opts = ActorOptions(run=f"bench{uuid.uuid4().hex[:8]}", endpoint=f"tcp/127.0.0.1:{free_port()}", procs=procs)
+    opts = ActorOptions.private(procs=procs)
     with tempfile.TemporaryDirectory() as out:
         result = run_actors(cfg, opts, out)
         rows = list(csv.DictReader((Path(out) / "metrics.csv").open()))

@@ -46,14 +46,15 @@ def _run(args: argparse.Namespace) -> int:
 def _world(args: argparse.Namespace) -> int:
     from .run import world_only
 
-    world_only(config_from_args(args), options_from_args(args), args.out)
+    world_only(config_from_args(args), options_from_args(args), args.out, secret_file=args.secret_file)
     return 0
 
 
 def _modules(args: argparse.Namespace) -> int:
     from .run import modules_only, parse_ids
 
-    modules_only(config_from_args(args), options_from_args(args), parse_ids(args.ids), args.out)
+    modules_only(config_from_args(args), options_from_args(args), parse_ids(args.ids), args.out,
+                 secret_file=args.secret_file)
     return 0
 
 
@@ -71,16 +72,22 @@ _RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01)
 
 
 def _actor_job(sub: argparse._SubParsersAction, name: str, help: str,
-               actor_flags: tuple[str, ...] | None = None) -> argparse.ArgumentParser:
+               actor_flags: tuple[str, ...] | None = None, **actor_defaults: object) -> argparse.ArgumentParser:
     """A subcommand of the actor engine: the run's learning flags (same defaults for run, world and
     modules, so that separately started processes agree) and the named ActorOptions flags (default: all)."""
     p = sub.add_parser(name, help=help)
     add_flags(p, _ACTOR_RUN, **_RUN_DEFAULTS)
     if actor_flags is None:
-        add_actor_flags(p)
+        add_actor_flags(p, **actor_defaults)
     else:
-        add_actor_flags(p, actor_flags)
+        add_actor_flags(p, actor_flags, **actor_defaults)
     return p
+
+
+def _secret_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--secret-file", metavar="FILE",
+                   help="the run's secret (srmr world creates FILE, mode 0600, if it does not exist; give "
+                        "srmr modules the same FILE); without it the run's sessions are not authenticated")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -98,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_learn)
 
-    p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh")
+    p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh", run=None, endpoint=None)
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
@@ -107,12 +114,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = _actor_job(sub, "world", "the world service alone (module processes started with srmr modules)",
                    ("run", "endpoint", "turn_deadline", "barrier_deadline", "startup_timeout", "on_death"))
     p.add_argument("--out", default="results/world", help="results directory (default: results/world)")
+    _secret_flag(p)
     p.set_defaults(func=_world)
 
     p = _actor_job(sub, "modules", "host some module actors, connecting to a world service",
                    ("run", "endpoint", "round_deadline", "startup_timeout", "delay", "loss", "per_link"))
     p.add_argument("--ids", required=True, help="module ids to host, e.g. 0-7 or 0,2,4")
     p.add_argument("--out", default="results/world", help="where the policies go (parts/; default: results/world)")
+    _secret_flag(p)
     p.set_defaults(func=_modules)
 
     p = sub.add_parser("router", help="a bare Zenoh router for runs spread over several hosts")
@@ -144,8 +153,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from srmr_actors.launcher import RunFailed
+
     try:
         return int(args.func(args) or 0)
+    except RunFailed as exc:  # the run started and failed: its results so far are written
+        print(f"srmr {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        where = f" ({exc.filename})" if exc.filename else ""
+        parser.exit(2, f"srmr {args.command}: error: {exc.strerror or exc}{where}\n")
     except (ValueError, RuntimeError, TimeoutError) as exc:
         parser.exit(2, f"srmr {args.command}: error: {exc}\n")
     except KeyboardInterrupt:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import fields
 from pathlib import Path
 
@@ -66,14 +67,25 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return RunConfig(**values)
 
 
+def _seconds(text: str) -> float:
+    """A positive, finite number of seconds (nan and inf refused here, before they reach a config)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: need a positive, finite number of seconds")
+    return value
+
+
 _ACTOR_FLAGS: dict[str, dict] = {
     "run": dict(flag="--run-id", metavar="ID", help="run id: keys live under srmr/<ID>/"),
     "endpoint": dict(metavar="tcp/IP:PORT", help="where the world service listens"),
     "procs": dict(type=int, metavar="P", help="module processes"),
-    "turn_deadline": dict(type=float, metavar="S", help="seconds before a missing action becomes a NOP"),
-    "round_deadline": dict(type=float, metavar="S", help="seconds a module waits per agreement round"),
-    "barrier_deadline": dict(type=float, metavar="S", help="seconds the world waits for end-of-episode reports"),
-    "startup_timeout": dict(type=float, metavar="S", help="seconds for every process to come up"),
+    "turn_deadline": dict(type=_seconds, metavar="S", help="seconds before a missing action becomes a NOP"),
+    "round_deadline": dict(type=_seconds, metavar="S", help="seconds a module waits per agreement round"),
+    "barrier_deadline": dict(type=_seconds, metavar="S", help="seconds the world waits for end-of-episode reports"),
+    "startup_timeout": dict(type=_seconds, metavar="S", help="seconds for every process to come up"),
     "delay": dict(metavar="D", help="shim delay on agreement messages: 2ms, uniform:1ms:5ms, exp:2ms"),
     "loss": dict(type=float, metavar="P", help="shim loss probability on agreement messages"),
     "per_link": dict(action=argparse.BooleanOptionalAction, help="draw delay and loss per link"),
@@ -89,9 +101,14 @@ def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = tu
         spec = dict(_ACTOR_FLAGS[name])
         flag = spec.pop("flag", "--" + name.replace("_", "-"))
         default = defaults.get(name, getattr(base, name))
-        spec["help"] = f"{spec['help']} (default: {default})"
+        spec["help"] = f"{spec['help']} (default: {'a fresh one' if default is None else default})"
         parser.add_argument(flag, dest=name, default=default, **spec)
 
 
 def options_from_args(args: argparse.Namespace) -> ActorOptions:
-    return ActorOptions(**{name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)})
+    """The ActorOptions of the parsed flags; a run id or endpoint left as None is made fresh (a
+    command that launches its own processes never shares them with another run)."""
+    values = {name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)}
+    if values.get("run", "") is None or values.get("endpoint", "") is None:
+        return ActorOptions.private(**values)
+    return ActorOptions(**values)

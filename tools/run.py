@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,8 +11,17 @@ from tqdm import tqdm
 
 from srmr_actors.config import RunConfig
 from srmr_actors.evaluate import evaluate_gait
-from srmr_actors.launcher import run_actors
+from srmr_actors.files import check_writable
+from srmr_actors.launcher import (
+    RunFailed,
+    check_before_launch,
+    host_modules_files,
+    run_actors,
+    serve_world_files,
+)
 from srmr_actors.options import ActorOptions
+from srmr_actors.private import config_digest
+from srmr_actors.transport.auth import read_secret_file, write_secret_file
 
 from .results import plot_curves, write_config
 
@@ -35,10 +45,17 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
     ``trace``: also record every message to this MCAP file (DESIGN §6) and report its gaps.
+    Raises RunFailed (after writing and naming what the run left) if any part of it failed.
     """
     check_actor_config(cfg)
     out = Path(out)
-    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
+    check_before_launch(opts, out)
+    if (out / "metrics.csv").exists():
+        raise ValueError(f"{out} holds the results of a run already; choose another --out")
+    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
+                 endpoint=opts.endpoint)
+    if not quiet:
+        print(f"run {opts.run} on {opts.endpoint} (authenticated sessions), results in {out}/")
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
                f"({opts.procs} procs)", disable=quiet)
 
@@ -52,41 +69,68 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
         bar.close()
     rewards = np.atleast_1d(result.rewards)
     gait = evaluate_gait(cfg, runs=10, seed=cfg.seed).mean
+    files = list(result.files)
     if len(rewards):
         plot_curves(out / "learning_curve.png", {f"{cfg.learner} over Zenoh": rewards[None, :]},
                     title=f"srmr run: {cfg.learner}/{cfg.agreement} K={cfg.rounds} on {cfg.final_shape.name}, "
                           f"{cfg.activation}, seed {cfg.seed}", reference=gait)
+        files.append("learning_curve.png")
     if not quiet:
-        tail = rewards[-min(50, len(rewards)):].mean() if len(rewards) else float("nan")
-        print(f"{len(rewards)} episodes in {result.seconds:.1f} s ({result.stop_reason}); "
-              f"mean reward of the last {min(50, len(rewards))}: {tail:.3f}; reference gait {gait:.3f}")
+        n_tail = min(50, len(rewards))
+        tail = f"; mean reward of the last {n_tail}: {rewards[-n_tail:].mean():.3f}" if n_tail else ""
+        print(f"{len(rewards)} episodes in {result.seconds:.1f} s ({result.stop_reason or 'no episode'}){tail}; "
+              f"reference gait {gait:.3f}")
         rejects = sum(result.world.get("rejects", {}).values()) + sum(result.world.get("module_rejects", {}).values())
         print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; rejected messages: {rejects}")
-        print(f"results in {out}/ (config.json, metrics.csv, policy.npz, learning_curve.png, world.json)")
-        if trace is not None:
+        stale = result.world.get("stale_policies")
+        if stale:
+            print(f"policies of modules {', '.join(stale)} are from their last checkpoint "
+                  f"(episodes {', '.join(map(str, stale.values()))})")
+        print(f"results in {out}/ ({', '.join(files) or 'nothing written'})")
+        if trace is not None and Path(trace).exists():
             from .trace_cli import summary_line
 
             print(summary_line(trace))
+    if result.failure:
+        raise RunFailed(result.failure)
     return result
 
 
-def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path) -> None:
+def _secret(secret_file: str | None, *, create: bool) -> str | None:
+    """The secret of a hand-started run: read from the file (made, 0600, by the world if missing)."""
+    if secret_file is None:
+        print("warning: no --secret-file: this run's sessions are not authenticated; any local process "
+              "can join it", file=sys.stderr)
+        return None
+    if create and not Path(secret_file).exists():
+        secret = write_secret_file(secret_file)
+        print(f"wrote a new secret to {secret_file} (mode 600): give it to srmr modules --secret-file")
+        return secret
+    return read_secret_file(secret_file)
+
+
+def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, secret_file: str | None = None) -> None:
     """The world service alone, for runs whose module processes are started by hand."""
-    from srmr_actors.launcher import world_process
-
     check_actor_config(cfg)
-    Path(out).mkdir(parents=True, exist_ok=True)
-    world_process(cfg.to_json(), opts.to_json(), str(out))
+    check_before_launch(opts, Path(out))
+    secret = _secret(secret_file, create=True)
+    print(f"world of run {opts.run} listening on {opts.endpoint}, config digest {config_digest(cfg)}")
+    reason = serve_world_files(cfg, opts, out, secret=secret)
+    if reason != "finished":
+        raise RunFailed(reason)
 
 
-def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path) -> None:
-    from srmr_actors.launcher import modules_process
-
+def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path, *,
+                 secret_file: str | None = None) -> None:
+    """Module actors ``ids`` for a world started by hand (same run id, flags and secret)."""
     check_actor_config(cfg)
     bad = [i for i in ids if not 0 <= i < cfg.n_modules]
     if bad:
         raise ValueError(f"module ids {bad} are outside 0..{cfg.n_modules - 1} for shape {cfg.final_shape.name}")
-    modules_process(cfg.to_json(), opts.to_json(), ids, str(out))
+    check_writable(out)
+    reason = host_modules_files(cfg, opts, ids, out, secret=_secret(secret_file, create=False))
+    if reason != "finished":
+        raise RunFailed(reason)
 
 
 def parse_ids(text: str) -> list[int]:

@@ -17,6 +17,7 @@ from multiprocessing.context import BaseContext
 from pathlib import Path
 
 from srmr_actors.transport import keys
+from srmr_actors.transport.auth import Security
 from srmr_actors.transport.bus import Bus, Inbox, Received
 from srmr_actors.transport.config import zenoh_config
 
@@ -44,7 +45,8 @@ def _is_world_stop(rec: Received) -> bool:
 async def record(path: str | Path, run: str, endpoint: str, *, listen: str | None = None,
                  config: dict[str, str] | None = None, stop: Callable[[], bool] = lambda: False,
                  on_ready: Callable[[], None] = lambda: None, wait_for_world: float | None = None,
-                 until_world_stops: bool = False, duration: float | None = None) -> dict:
+                 until_world_stops: bool = False, duration: float | None = None,
+                 security: Security | None = None) -> dict:
     """Record run ``run`` (reached by connecting to ``endpoint``) into ``path``; return the summary.
 
     ``listen`` is an endpoint of this session that module processes may connect to instead of the
@@ -54,6 +56,7 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
     once the world's liveliness token has been seen (the session to the world exists).
     Ends when ``stop()`` turns true, when the world publishes ``stop`` (if ``until_world_stops``),
     after ``duration`` seconds, or when cancelled; then it drains for a moment and closes the file.
+    ``security``: the credentials of an authenticated run (an observer's).
     """
     if duration is not None and duration <= 0:
         raise ValueError(f"duration {duration}: must be positive (or None for no limit)")
@@ -61,7 +64,8 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
     with TraceWriter(path, config) as writer:
         inbox: Inbox[Received] | None = None
         try:
-            async with Bus(zenoh_config(listen=[listen] if listen else [], connect=[endpoint])) as bus:
+            async with Bus(zenoh_config(listen=[listen] if listen else [], connect=[endpoint],
+                                        security=security)) as bus:
                 inbox = bus.subscribe(keys.all_keys(run), maxsize=INBOX_SIZE)
                 pump: asyncio.Task | None = None
                 try:
@@ -124,7 +128,7 @@ async def _watch(inbox: Inbox[Received], writer: TraceWriter, stop: Callable[[],
 
 
 def recorder_process(path: str, run: str, endpoint: str, listen: str, config_json: str, timeout: float,
-                     ready, stop) -> None:
+                     ready, stop, secret: str | None = None) -> None:
     """Process entry for the launcher: ``ready`` and ``stop`` are multiprocessing Events.
 
     SIGINT is ignored (the launcher decides when to stop, as for its other children); SIGTERM
@@ -135,7 +139,8 @@ def recorder_process(path: str, run: str, endpoint: str, listen: str, config_jso
     async def main() -> None:
         asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)  # type: ignore[union-attr]
         summary = await record(path, run, endpoint, listen=listen, config=json.loads(config_json),
-                               stop=stop.is_set, on_ready=ready.set, wait_for_world=timeout)
+                               stop=stop.is_set, on_ready=ready.set, wait_for_world=timeout,
+                               security=Security(secret, "observer", run) if secret else None)
         if summary["missing"] or summary["dropped_by_recorder"]:
             log.warning("trace %s: %d missing seqs, %d dropped", path, summary["missing"],
                         summary["dropped_by_recorder"])
@@ -157,14 +162,15 @@ class RecorderProcess:
     """
 
     def __init__(self, ctx: BaseContext, path: str | Path, run: str, world_endpoint: str, listen: str,
-                 config: dict[str, str], timeout: float) -> None:
-        """``listen``: the recorder's own endpoint, the one to give the module processes."""
+                 config: dict[str, str], timeout: float, secret: str | None = None) -> None:
+        """``listen``: the recorder's own endpoint, the one to give the module processes;
+        ``secret``: the run's, handed over as a spawn argument."""
         self.path = Path(path)
         self._ready = ctx.Event()
         self._stop = ctx.Event()
         self._proc = ctx.Process(target=recorder_process, name="srmr-recorder",
                                  args=(str(path), run, world_endpoint, listen, json.dumps(config), timeout,
-                                       self._ready, self._stop))
+                                       self._ready, self._stop, secret))
         self._proc.start()
         try:
             deadline = time.monotonic() + timeout

@@ -19,6 +19,7 @@ from typing import Any, Generic, NamedTuple, Protocol, Self, TypeVar
 
 import zenoh
 
+from .auth import forget_dictionary
 from .codec import WORLD, Header, encode
 from .keys import parse
 from .shim import Link, Shim
@@ -276,6 +277,8 @@ class Bus:
             raise ConnectionError(
                 f"cannot open a zenoh session (listen={listen}, connect={connect}): {exc}"
             ) from exc
+        finally:
+            forget_dictionary(self._config)  # zenoh has read the passwords; keep them off the disk
         self._session = self._stack.enter_context(session)  # closed last
         self._stack.callback(self._close_entities)
         return self
@@ -354,6 +357,20 @@ class Bus:
         inbox: Inbox[Presence] = Inbox(key_expr, maxsize, loop, declare, self._entities.discard)
         self._entities.add(inbox)
         return inbox
+
+    async def alive_now(self, key_expr: str, settle: float = 0.3) -> list[str]:
+        """Keys of the tokens on ``key_expr`` that are alive, as seen within ``settle`` seconds."""
+        watch = self.watch_liveliness(key_expr)
+        alive: set[str] = set()
+        try:
+            async with asyncio.timeout(settle):
+                while True:
+                    p = await watch.get(settle)
+                    (alive.add if p.alive else alive.discard)(p.key)
+        except TimeoutError:
+            return sorted(alive)
+        finally:
+            watch.close()
 
     async def wait_alive(self, key_expr: str, timeout: float) -> bool:
         """Whether a liveliness token on ``key_expr`` is (or becomes) alive within ``timeout`` seconds."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import json
 import re
@@ -10,7 +11,9 @@ from collections.abc import Sequence
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "free_port", "zenoh_config"]
+from .auth import Security
+
+__all__ = ["DEFAULT_LISTEN", "free_port", "listen_refusal", "zenoh_config"]
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 """Listen endpoint of a peer given none: loopback, any free port. Peers need one to mesh."""
@@ -44,7 +47,8 @@ def _check_endpoints(role: str, endpoints: Sequence[str]) -> list[str]:
     return list(endpoints)
 
 
-def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
+def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
+                 security: Security | None = None) -> zenoh.Config:
     """A peer-mode config with multicast scouting off and only the given TCP endpoints.
 
     What zenoh 1.10 needs for modules that only ``connect`` to the world to reach each other
@@ -63,7 +67,8 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zen
     endpoint listens on loopback, port 0 (:data:`DEFAULT_LISTEN`). The mesh forms asynchronously, a
     few ms after ``open``; until A's session to B exists, A's publications are not delivered to B
     (zenoh keeps no history), so wait for the peer's liveliness token before relying on it.
-    Raises ValueError for an endpoint that is not ``tcp/IP:PORT``.
+    Raises ValueError for an endpoint that is not ``tcp/IP:PORT``. With ``security``, the session
+    authenticates with the run's secret and carries the run's access control (auth.py).
     """
     listen_endpoints = _check_endpoints("listen", listen) or [DEFAULT_LISTEN]
     connect_endpoints = _check_endpoints("connect", connect)
@@ -78,7 +83,23 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zen
     # A process started before the world listens keeps retrying, briefly apart: runs start in ~0.1 s.
     config.insert_json5("connect/retry", json.dumps({"period_init_ms": 50, "period_max_ms": 500,
                                                      "period_increase_factor": 2}))
+    if security is not None:
+        security.apply(config)
     return config
+
+
+def listen_refusal(endpoint: str) -> str | None:
+    """Why nobody can listen on ``endpoint`` now (another process does, say), or None if one can."""
+    match = _ENDPOINT.fullmatch(_check_endpoints("listen", [endpoint])[0])
+    host, family = (match["ip4"], socket.AF_INET) if match["ip4"] else (match["ip6"], socket.AF_INET6)
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as zenoh: TIME_WAIT does not count
+        try:
+            sock.bind((host, int(match["port"])))
+        except OSError as exc:
+            return f"cannot listen on {endpoint}: {exc.strerror}" + (
+                " (another run or program is using it; pick another --endpoint)" if exc.errno == errno.EADDRINUSE else "")
+    return None
 
 
 def free_port() -> int:

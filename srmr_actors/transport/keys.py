@@ -19,6 +19,7 @@ __all__ = [
     "alive_modules",
     "alive_world",
     "all_keys",
+    "any_world",
     "check_module_id",
     "check_run",
     "module_wildcard",
@@ -26,6 +27,8 @@ __all__ = [
     "parse",
     "reward",
     "stats",
+    "world_config",
+    "world_configs",
     "world_ctl",
 ]
 
@@ -111,6 +114,23 @@ def alive_modules(run: str) -> str:
 def alive_world(run: str) -> str:
     """Liveliness token of the world service."""
     return f"{_ROOT}/{check_run(run)}/alive/world"
+
+
+def world_config(run: str, digest: str) -> str:
+    """Liveliness token the world holds beside its own: the digest of the config it computes."""
+    if not isinstance(digest, str) or not re.fullmatch(r"[0-9a-f]{1,64}", digest):
+        raise ValueError(f"config digest {digest!r} is invalid; use hex digits")
+    return f"{_ROOT}/{check_run(run)}/alive/config/{digest}"
+
+
+def world_configs(run: str) -> str:
+    """Every config-digest token of run ``run``."""
+    return f"{_ROOT}/{check_run(run)}/alive/config/*"
+
+
+def any_world() -> str:
+    """The world token of every run: to tell a module which runs it could have meant."""
+    return f"{_ROOT}/*/alive/world"
 
 
 def all_keys(run: str) -> str:
