@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from world import Shape, shape_from_spec
@@ -132,8 +133,16 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
+        known = {f.name: f for f in fields(cls)}
+        unknown = set(data) - set(known)
         if unknown:
             raise ValueError(f"config has unknown fields {sorted(unknown)}")
+        for name, value in data.items():
+            want = type(known[name].default)
+            ok = isinstance(value, want) and not (want is int and isinstance(value, bool))
+            if want is float:
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok:
+                raise ValueError(f"config field {name!r} is {value!r} ({type(value).__name__}); "
+                                 f"expected a {'finite ' if want is float else ''}{want.__name__}")
         return cls(**data)

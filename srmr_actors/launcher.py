@@ -54,9 +54,15 @@ def _stop_on_sigterm(loop: asyncio.AbstractEventLoop, task: asyncio.Task) -> Non
 
 def _as_child(part: str, out: str, body: Callable[[], None]) -> None:
     """A child process's body: a failure becomes one line in out/<part>.error (the traceback of an
-    unexpected one below it, for the record) and exit status 1, never a traceback on the terminal."""
+    unexpected one below it, for the record) and exit status 1, never a traceback on the terminal;
+    its log is out/<part>.log."""
     _quiet_interrupts()
-    logging.basicConfig(level=logging.WARNING, format=f"srmr {part}: %(message)s")
+    try:  # warnings (a module went away, the first reject of a kind) go to out/<part>.log, not the terminal
+        handler: logging.Handler = logging.FileHandler(Path(out, f"{part}.log"), delay=True)
+    except OSError:
+        handler = logging.NullHandler()
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s: %(message)s"))
+    logging.basicConfig(level=logging.WARNING, handlers=[handler], force=True)
     try:
         body()
     except RunFailed as exc:
@@ -272,7 +278,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
 
     out = Path(out)
     check_before_launch(opts, out)
-    for stale in [*out.glob("*.error"), *((out / "parts").glob("*.npz") if (out / "parts").exists() else ())]:
+    for stale in [*out.glob("*.error"), *out.glob("*.log"),
+                  *((out / "parts").glob("*.npz") if (out / "parts").exists() else ())]:
         stale.unlink()
     secret = new_secret() if secure else None
     ctx = mp.get_context("spawn")

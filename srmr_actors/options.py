@@ -54,6 +54,9 @@ class ActorOptions:
             raise ValueError(f"loss {self.loss}: a probability in [0, 1)")
         if self.procs < 1:
             raise ValueError(f"procs {self.procs}: need at least 1 module process")
+        if isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, int) \
+                or self.checkpoint_every < 1:
+            raise ValueError(f"checkpoint-every {self.checkpoint_every}: need a whole number of episodes >= 1")
         if self.on_death not in ON_DEATH:
             raise ValueError(f"on-death {self.on_death!r}: use continue or stop")
         for name in ("turn_deadline", "round_deadline", "barrier_deadline", "startup_timeout", "free_tick"):

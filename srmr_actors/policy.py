@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 import json
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +33,13 @@ def load_policy(path: str | Path) -> tuple[np.ndarray, RunConfig]:
         with np.load(path, allow_pickle=False) as data:
             theta = np.asarray(data["theta"], dtype=np.float64)
             cfg = RunConfig.from_dict(json.loads(str(data["config"])))
-    except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not an srmr policy file ({exc})") from None
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file") from None
+    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # an empty, truncated or CRC-damaged archive, or a config with a wrongly typed value
+        raise ValueError(f"{path}: not a readable srmr policy file ({type(exc).__name__}: {exc})") from None
     if theta.ndim != 3 or theta.shape[1:] != (cfg.n_obs, 9):
         raise ValueError(f"{path}: theta has shape {theta.shape}, expected (G, {cfg.n_obs}, 9)")
+    if not np.isfinite(theta).all():
+        raise ValueError(f"{path}: theta holds {int((~np.isfinite(theta)).sum())} NaN or infinite values")
     return theta, cfg

@@ -90,8 +90,15 @@ def _secret_flag(p: argparse.ArgumentParser) -> None:
                         "srmr modules the same FILE); without it the run's sessions are not authenticated")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line (the usage text is one --help away)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="srmr", description=__doc__)
+    parser = _Parser(prog="srmr", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("learn", help="learn in the in-process engine and write a results directory")
@@ -112,13 +119,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_run)
 
     p = _actor_job(sub, "world", "the world service alone (module processes started with srmr modules)",
-                   ("run", "endpoint", "turn_deadline", "barrier_deadline", "startup_timeout", "on_death"))
+                   ("run", "endpoint", "turn_deadline", "barrier_deadline", "startup_timeout", "on_death",
+                    "checkpoint_every"))
     p.add_argument("--out", default="results/world", help="results directory (default: results/world)")
     _secret_flag(p)
     p.set_defaults(func=_world)
 
     p = _actor_job(sub, "modules", "host some module actors, connecting to a world service",
-                   ("run", "endpoint", "round_deadline", "startup_timeout", "delay", "loss", "per_link"))
+                   ("run", "endpoint", "round_deadline", "startup_timeout", "delay", "loss", "per_link",
+                    "checkpoint_every"))
     p.add_argument("--ids", required=True, help="module ids to host, e.g. 0-7 or 0,2,4")
     p.add_argument("--out", default="results/world", help="where the policies go (parts/; default: results/world)")
     _secret_flag(p)

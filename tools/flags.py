@@ -90,6 +90,7 @@ _ACTOR_FLAGS: dict[str, dict] = {
     "loss": dict(type=float, metavar="P", help="shim loss probability on agreement messages"),
     "per_link": dict(action=argparse.BooleanOptionalAction, help="draw delay and loss per link"),
     "on_death": dict(choices=ON_DEATH, help="when a module dies: continue with its turns as NOP, or stop"),
+    "checkpoint_every": dict(type=int, metavar="E", help="episodes between checkpoints of metrics and policies"),
 }
 
 

@@ -11,6 +11,7 @@ from tqdm import tqdm
 from srmr_actors.config import RunConfig
 from srmr_actors.engine import TrainResult
 from srmr_actors.evaluate import evaluate_gait
+from srmr_actors.files import check_writable
 from srmr_actors.policy import load_policy, save_policy
 from srmr_actors.trials import run_trials
 
@@ -37,6 +38,7 @@ def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None
     """Run ``trials`` trials (seeds seed, seed+1, ...) and write the results directory ``out``."""
     out = Path(out)
     theta0 = frozen = None
+    check_writable(out)  # before minutes of training, not after
     if init_policy:
         theta0, _ = load_policy(init_policy)
         if freeze_init:

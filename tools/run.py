@@ -86,11 +86,12 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
         if stale:
             print(f"policies of modules {', '.join(stale)} are from their last checkpoint "
                   f"(episodes {', '.join(map(str, stale.values()))})")
-        print(f"results in {out}/ ({', '.join(files) or 'nothing written'})")
         if trace is not None and Path(trace).exists():
             from .trace_cli import summary_line
 
             print(summary_line(trace))
+    if not quiet or result.failure:  # a failed run always says what it kept
+        print(f"results in {out}/ ({', '.join(files) or 'nothing written'})")
     if result.failure:
         raise RunFailed(result.failure)
     return result
