@@ -282,6 +282,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
                   *((out / "parts").glob("*.npz") if (out / "parts").exists() else ())]:
         stale.unlink()
     secret = new_secret() if secure else None
+    if agree_values is not None and not opts.value_bound:  # receivers bound agreed values by the largest
+        opts = opts.replace(value_bound=float(np.abs(agree_values).max()) or 1.0)
     ctx = mp.get_context("spawn")
     cfg_json, opts_json = cfg.to_json(), opts.to_json()
     values = None if agree_values is None else [float(v) for v in agree_values]

@@ -30,7 +30,7 @@ from .streams import shim_seed
 from .transport import keys
 from .transport.auth import Security
 from .transport.bus import Bus, Received
-from .transport.codec import WORLD, Reject, RejectCounter, decode
+from .transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
 from .transport.config import zenoh_config
 from .transport.messages import AGREE, CTL, OBS, REWARD
 from .transport.shim import Shim, parse_delay
@@ -84,11 +84,13 @@ class ModuleActor:
         """Answer one turn: decide with one draw from this module's stream, publish the action."""
         host = self.host
         try:
-            m = decode(rec.payload, OBS, run=host.opts.run, senders={WORLD}, min_ep=self.ep)
+            m = decode(rec.payload, OBS, run=host.opts.run, senders={WORLD}, min_ep=self.ep, max_ep=self.ep + 1)
+            host.bounds.obs(m)
             if m.body["obs"] >= host.cfg.n_obs:
                 raise Reject("range", f"obs {m.body['obs']} >= {host.cfg.n_obs}")
             if (m.ep, m.t) <= self._answered:
                 raise Reject("episode", f"turn (ep {m.ep}, t {m.t}) is already answered")
+            host.seqs.check(rec.key, m)
         except Reject as exc:
             host.rejects.add(exc, rec.key)
             return
@@ -106,9 +108,11 @@ class ModuleActor:
         async for rec in self.reward_in:
             try:
                 m = decode(rec.payload, REWARD, run=host.opts.run, senders={WORLD}, min_ep=self.ep,
-                           limits={"n_modules": host.n_modules})
+                           max_ep=self.ep + 1, limits={"n_modules": host.n_modules})
                 if len(m.body["pos"]) != 2 or len(m.body["npos"]) != 2 * len(m.body["nbrs"]):
                     raise Reject("schema", "pos needs 2 entries and npos 2 per neighbour")
+                host.bounds.reward(m.body)
+                host.seqs.check(rec.key, m)
             except Reject as exc:
                 host.rejects.add(exc, rec.key)
                 continue
@@ -214,6 +218,11 @@ class ModuleHost:
         self.push_sum = cfg.agreement == "push-sum"
         self.size = cfg.n_obs * N_ACTIONS
         self.rejects = RejectCounter(log)
+        self.bounds = opts.wire_bounds(cfg)
+        self.seqs = SeqGuard()
+        """obs, reward and ctl arrive in order (reliable, no shim): their seqs must grow."""
+        self.agree_seqs = SeqGuard(window=1 << 12)
+        """agreement messages may be reordered by the delay shim, never repeated."""
         rng = np.random.default_rng(shim_seed(cfg.seed, min(ids)))
         self.shim = Shim(parse_delay(opts.delay), opts.loss, rng, opts.per_link) \
             if (opts.delay != "0" or opts.loss > 0) else None
@@ -239,7 +248,8 @@ class ModuleHost:
                     raise Reject("sender", f"key {rec.key} names no module of this run")
                 floor = self.min_ep
                 m = decode(rec.payload, AGREE, run=run, senders={src}, min_ep=max(0, floor - 1),
-                           limits={"n_modules": self.n_modules})
+                           max_ep=floor + 1, limits={"n_modules": self.n_modules})
+                self.bounds.agree(m.body)
                 if m.ep < floor:
                     continue  # the last round of the previous episode, for another process's modules
                 want = self.size if for_tables else 0
@@ -247,6 +257,7 @@ class ModuleHost:
                     raise Reject("range", f"table size {m.body['size']}, this run uses {want}")
                 if m.t >= self.cfg.rounds:
                     raise Reject("range", f"round {m.t} >= {self.cfg.rounds}")
+                self.agree_seqs.check(rec.key, m)
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
@@ -294,7 +305,10 @@ class ModuleHost:
         async for rec in self.ctl_in:
             floor = self.min_ep
             try:
-                m = decode(rec.payload, CTL, run=self.opts.run, senders={WORLD}, min_ep=max(0, floor - 1))
+                m = decode(rec.payload, CTL, run=self.opts.run, senders={WORLD}, min_ep=max(0, floor - 1),
+                           max_ep=floor + 1)
+                self.bounds.ctl(m.body)
+                self.seqs.check(rec.key, m)
             except Reject as exc:
                 self.rejects.add(exc, rec.key)
                 continue

@@ -6,7 +6,9 @@ import json
 import math
 from dataclasses import asdict, dataclass, replace
 
+from .config import RunConfig
 from .transport.keys import check_run
+from .transport.messages import WireBounds
 from .transport.shim import parse_delay
 
 __all__ = ["ActorOptions", "ON_DEATH"]
@@ -46,6 +48,9 @@ class ActorOptions:
     """When a module dies: continue (its turns become NOP) or stop the run with a message."""
     checkpoint_every: int = 50
     """Episodes between metric checkpoints written by the world service."""
+    value_bound: float = 0.0
+    """Largest |value| a reward or agreed value may have on the wire; 0: T, what a module can move in
+    an episode (srmr agree sets the largest initial value)."""
 
     def __post_init__(self) -> None:
         check_run(self.run)
@@ -59,6 +64,8 @@ class ActorOptions:
             raise ValueError(f"checkpoint-every {self.checkpoint_every}: need a whole number of episodes >= 1")
         if self.on_death not in ON_DEATH:
             raise ValueError(f"on-death {self.on_death!r}: use continue or stop")
+        if not (math.isfinite(self.value_bound) and self.value_bound >= 0):
+            raise ValueError(f"value bound {self.value_bound}: need a finite number >= 0")
         for name in ("turn_deadline", "round_deadline", "barrier_deadline", "startup_timeout", "free_tick"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -76,6 +83,11 @@ class ActorOptions:
         """Options of a launched run: a fresh run id and a free loopback port unless given."""
         opts = cls(**changes).fresh()
         return opts.replace(run=run or opts.run, endpoint=endpoint or opts.endpoint)
+
+    def wire_bounds(self, cfg: RunConfig) -> WireBounds:
+        """The float ranges receivers of this run accept (transport/messages.py)."""
+        return WireBounds(cfg.n_modules, cfg.steps, cfg.rounds, self.value_bound or float(cfg.steps),
+                          cfg.agreement == "push-sum")
 
     def replace(self, **changes: object) -> "ActorOptions":
         return replace(self, **changes)

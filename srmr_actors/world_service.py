@@ -25,7 +25,7 @@ from .streams import world_rng
 from .transport import keys
 from .transport.auth import Security
 from .transport.bus import Bus, Outbox
-from .transport.codec import WORLD, Reject, RejectCounter, decode
+from .transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
 from .transport.config import zenoh_config
 from .transport.messages import ACT, STATS
 from .waiting import wait_until
@@ -80,6 +80,8 @@ class WorldService:
         self.s = WorldState()
         self.changed = asyncio.Event()
         self.rejects = RejectCounter(log)
+        self.seqs = SeqGuard()
+        self.bounds = opts.wire_bounds(cfg)
         self.records: list[EpisodeRecord] = []
         self.stop_reason = ""
         self.stopping = False
@@ -106,9 +108,10 @@ class WorldService:
         async for rec in self.acts:
             try:
                 mid = self._sender(rec.key)
-                m = decode(rec.payload, ACT, run=self.opts.run, senders={mid}, min_ep=self.ep)
+                m = decode(rec.payload, ACT, run=self.opts.run, senders={mid}, min_ep=self.ep, max_ep=self.ep + 1)
                 if m.ep != self.ep or s.expect.get(mid) != m.t:
                     raise Reject("episode", f"answer for (ep {m.ep}, t {m.t}) is not awaited")
+                self.seqs.check(rec.key, m)
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
@@ -121,7 +124,10 @@ class WorldService:
         async for rec in self.stats:
             try:
                 mid = self._sender(rec.key)
-                m = decode(rec.payload, STATS, run=self.opts.run, senders={mid}, min_ep=self.ep)
+                m = decode(rec.payload, STATS, run=self.opts.run, senders={mid}, min_ep=self.ep,
+                           max_ep=self.ep + 1)
+                self.bounds.stats(m.body)
+                self.seqs.check(rec.key, m)
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue

@@ -35,6 +35,7 @@ __all__ = [
     "RejectCounter",
     "RejectKind",
     "Schema",
+    "SeqGuard",
     "decode",
     "encode",
 ]
@@ -48,9 +49,9 @@ WORLD = -1
 HEADER_FIELDS = ("v", "run", "ep", "t", "src", "seq", "stamp")
 """Top-level map keys that belong to the header; body fields may not reuse them."""
 
-RejectKind = Literal["oversized", "msgpack", "schema", "version", "run", "sender", "episode", "range"]
+RejectKind = Literal["oversized", "msgpack", "schema", "version", "run", "sender", "episode", "range", "replay"]
 REJECT_KINDS: tuple[RejectKind, ...] = get_args(RejectKind)
-"""Why a message was refused, in the order decode checks them."""
+"""Why a message was refused, in the order decode checks them (``replay``: :class:`SeqGuard`, after)."""
 
 _INT_HEADER = ("ep", "t", "src", "seq", "stamp")
 
@@ -308,13 +309,15 @@ def decode(
     run: str,
     senders: Container[int],
     min_ep: int = 0,
+    max_ep: int | None = None,
     max_bytes: int = 1 << 20,
     limits: Mapping[str, float] | None = None,
 ) -> Message:
     """Validate and decode one payload, or raise Reject (DESIGN §9: every receiver checks first).
 
     Checks, in order: size, msgpack, map shape, version, header types, run, sender (``src`` in
-    ``senders``), episode (``ep >= min_ep``, so stale episodes are refused), then the body: unknown,
+    ``senders``), episode (``min_ep <= ep``, and ``ep <= max_ep`` when given: the current episode or
+    the next, never an arbitrary future), then the body: unknown,
     missing and mistyped fields are "schema", values out of bounds are "range". ``limits`` gives the
     run-dependent bounds the schema names. Raises ValueError (not Reject) for a schema bound
     missing from ``limits``, which is a bug of the receiver, not of the message.
@@ -343,6 +346,8 @@ def decode(
         raise Reject("sender", f"src={doc['src']} is not an expected sender")
     if doc["ep"] < min_ep:
         raise Reject("episode", f"ep={doc['ep']} is older than episode {min_ep}")
+    if max_ep is not None and doc["ep"] > max_ep:
+        raise Reject("episode", f"ep={_short(doc['ep'])} is beyond episode {max_ep}")
     for name in ("t", "seq", "stamp"):
         if doc[name] < 0:
             raise Reject("range", f"header {name}={doc[name]} is negative")
@@ -367,6 +372,43 @@ def decode(
     for name, field in matched:
         _check_range(name, field, body[name], body, schema, limits or {})
     return Message(doc["run"], doc["ep"], doc["t"], doc["src"], doc["seq"], doc["stamp"], body)
+
+
+class SeqGuard:
+    """Per (key, sender), ``seq`` must be new: a replayed message is refused (DESIGN §5).
+
+    ``window=0`` demands strictly growing seqs, for keys delivered in order (reliable, no shim);
+    with a window, a seq may arrive late by up to ``window`` behind the highest seen (the delay
+    shim reorders agreement messages) but never twice. A seq more than ``ahead`` past the highest
+    is refused too ("range"), so one forged seq cannot make every later real message a replay.
+    Check last, once every other rule has passed.
+    """
+
+    def __init__(self, window: int = 0, ahead: int = 64) -> None:
+        self._window = window
+        self._ahead = max(ahead, window)
+        self._top: dict[tuple[str, int], int] = {}
+        self._seen: dict[tuple[str, int], set[int]] = {}
+
+    def check(self, key: str, msg: Header) -> None:
+        """Record ``msg``'s seq, or raise Reject("replay") for one seen before or too old."""
+        link = (key, msg.src)
+        top = self._top.get(link, -1)
+        if msg.seq > top + self._ahead:
+            raise Reject("range", f"seq {_short(msg.seq)} from {msg.src} on {key} jumps past {top} by more "
+                                  f"than {self._ahead}")
+        if msg.seq > top:
+            self._top[link] = msg.seq
+            if self._window:
+                seen = self._seen.setdefault(link, set())
+                seen.add(msg.seq)
+                if len(seen) > 2 * self._window:
+                    self._seen[link] = {q for q in seen if q > msg.seq - self._window}
+            return
+        if self._window and msg.seq > top - self._window and msg.seq not in self._seen.get(link, ()):
+            self._seen[link].add(msg.seq)
+            return
+        raise Reject("replay", f"seq {msg.seq} from {msg.src} on {key} was seen before (highest {top})")
 
 
 class RejectCounter:

@@ -9,12 +9,15 @@ table before adding the values in.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
 
-from .codec import F64_ARRAY, I32_ARRAY, Field, Schema
+import numpy as np
+
+from .codec import F64_ARRAY, I32_ARRAY, Field, Reject, Schema
 from .keys import Kind
 
-__all__ = ["ACT", "AGREE", "CTL", "N_ACTIONS", "N_OBS", "OBS", "REWARD", "SCHEMAS", "STATS"]
+__all__ = ["ACT", "AGREE", "CTL", "N_ACTIONS", "N_OBS", "OBS", "REWARD", "SCHEMAS", "STATS", "WireBounds"]
 
 N_ACTIONS = 9
 """NOP and the eight Moore directions (DESIGN §2); bit a of a legal mask is action a."""
@@ -87,3 +90,63 @@ SCHEMAS: Mapping[Kind, Schema] = MappingProxyType(
     }
 )
 """Schema per key kind of :func:`keys.parse`, for tools that decode any key (recorder, replay)."""
+
+
+@dataclass(frozen=True)
+class WireBounds:
+    """The ranges a run's floats can take, which the schemas above cannot know (DESIGN §9).
+
+    A module moves at most one cell per timestep, so a local reward lies in [-T, T] (or, for
+    ``srmr agree``, within the largest initial value); agreement values are convex combinations of
+    rewards and of counts that a module adds at most T of per episode — except push-sum, whose
+    running sums may grow to (K + 1) N times that, with weights in (0, (K + 1) N].
+    """
+
+    n_modules: int
+    steps: int
+    rounds: int
+    reward_bound: float
+    push_sum: bool
+
+    @property
+    def _growth(self) -> float:
+        return (self.rounds + 1) * self.n_modules if self.push_sum else 1.0
+
+    @staticmethod
+    def _within(name: str, values, lo: float, hi: float) -> None:
+        values = np.atleast_1d(np.asarray(values, dtype=np.float64))
+        slack = 1e-9 * max(1.0, abs(lo), abs(hi))  # rounding of convex combinations
+        if len(values) and (values.min() < lo - slack or values.max() > hi + slack):
+            worst = values[np.argmax(np.maximum(lo - values, values - hi))]
+            raise Reject("range", f"{name}={worst!r} is outside [{lo:g}, {hi:g}]")
+
+    def reward(self, body: Mapping) -> None:
+        self._within("r", body["r"], -self.reward_bound, self.reward_bound)
+        if body["n"] > self.n_modules:
+            raise Reject("range", f"n={body['n']} > {self.n_modules} modules")
+
+    def agree(self, body: Mapping) -> None:
+        g = self._growth
+        self._within("r", body["r"], -self.reward_bound * g, self.reward_bound * g)
+        if self.push_sum:
+            self._within("w", body["w"], 0.0, g)
+        elif body["w"] != 1.0:
+            raise Reject("range", f"w={body['w']!r}; only push-sum carries a weight")
+        self._within("n_val", body["n_val"], 0.0, self.steps * g)
+        self._within("e_val", body["e_val"], 0.0, self.steps * g)
+
+    def stats(self, body: Mapping) -> None:
+        self._within("r_used", body["r_used"], -self.reward_bound * self.n_modules,
+                     self.reward_bound * self.n_modules)
+
+    def ctl(self, body: Mapping) -> None:
+        if "reward" in body:
+            self._within("reward", body["reward"], -self.reward_bound, self.reward_bound)
+        if "n" in body and body["n"] > self.n_modules:
+            raise Reject("range", f"n={body['n']} > {self.n_modules} modules")
+
+    def obs(self, msg) -> None:
+        if msg.t > self.steps:  # free activation asks again at tick T
+            raise Reject("range", f"timestep {msg.t} > T={self.steps}")
+        if msg.body["turn"] >= self.n_modules:
+            raise Reject("range", f"turn {msg.body['turn']} >= {self.n_modules} modules")

@@ -1,0 +1,88 @@
+"""One forged, well-formed message into a running run, at the moment it would do harm (for tests).
+
+Usage: python forger.py ENDPOINT RUN ATTACK STEPS SECONDS
+ATTACK is one of:
+  future-obs    an obs to module 0 from the world's sender id with ep = 2**62
+  huge-reward   a reward to module 0 for the current episode with r = 1e300
+  replay-ready  module 0's own seq-0 "ready" stats, republished in episode 0's end-of-episode barrier
+                (as soon as module 0's reward for episode 0 is out)
+  stop          a world/ctl stop with the world's sender id
+  act           an action for module 0 that it did not choose
+Prints "sent ATTACK" once the message is out at that moment, or, if the forger never hears the run
+(an authenticated run refuses its session), "missed ATTACK" after SECONDS of publishing it blindly
+(for episode 1) every 0.1 s.
+"""
+
+import asyncio
+import sys
+import time
+
+import numpy as np
+
+from srmr_actors.transport import keys
+from srmr_actors.transport.bus import Bus
+from srmr_actors.transport.codec import WORLD, Header, Reject, decode, encode
+from srmr_actors.transport.config import zenoh_config
+from srmr_actors.transport.messages import CTL
+
+def forged(run: str, attack: str, ep: int, steps: int, ready: bytes | None) -> tuple[str, bytes]:
+    now = time.time_ns()
+    if attack == "future-obs":
+        return keys.obs(run, 0), encode(Header(run, 2**62, 0, WORLD, 1, now), {"obs": 5, "mask": 511, "turn": 0})
+    if attack == "huge-reward":
+        body = {"r": 1e300, "nbrs": np.array([1], np.int32), "degs": np.array([2], np.int32), "n": 2,
+                "pos": np.array([0, 0], np.int32), "npos": np.array([1, 0], np.int32)}
+        return keys.reward(run, 0), encode(Header(run, ep, steps, WORLD, ep, now), body)
+    if attack == "replay-ready":
+        return keys.stats(run, 0), ready
+    if attack == "stop":  # for the next episode, with a seq the world has not used yet: it lands whenever it comes
+        return keys.world_ctl(run), encode(Header(run, ep + 1, 0, WORLD, 2 * ep + 3, now),
+                                           {"cmd": "stop", "reason": "x"})
+    if attack == "act":
+        return keys.act(run, 0), encode(Header(run, ep, 0, 0, 0, now), {"a": 0})
+    raise SystemExit(f"unknown attack {attack!r}")
+
+
+async def main(endpoint: str, run: str, attack: str, steps: int, seconds: float) -> None:
+    async with Bus(zenoh_config(connect=[endpoint])) as bus:
+        ctl = bus.subscribe(keys.world_ctl(run))
+        stats = bus.subscribe(keys.stats(run, 0))
+        rewards = bus.subscribe(keys.reward(run, 0))
+        ready = None
+        if attack == "replay-ready":
+            try:
+                ready = (await stats.get(seconds)).payload
+                await rewards.get(seconds)  # episode 0 has been played: the world waits at its barrier
+            except TimeoutError:
+                print(f"missed {attack}", flush=True)
+                return
+            bus.put_raw(*forged(run, attack, 0, steps, ready))
+            await asyncio.sleep(0.5)
+            print(f"sent {attack}", flush=True)
+            return
+        at = 1
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                rec = await ctl.get(0.1)
+                while len(ctl):  # act on the newest, not on a backlog
+                    rec = await ctl.get(0.1)
+                m = decode(rec.payload, CTL, run=run, senders={WORLD})
+            except TimeoutError:
+                if attack in ("stop", "act"):
+                    bus.put_raw(*forged(run, attack, 1, steps, ready))
+                continue
+            except Reject:
+                continue
+            if m.body["cmd"] == "start" and m.ep >= at:
+                bus.put_raw(*forged(run, attack, m.ep, steps, ready))
+                await asyncio.sleep(0.5)
+                print(f"sent {attack}", flush=True)
+                return
+            if m.body["cmd"] == "stop":
+                break
+    print(f"missed {attack}", flush=True)
+
+
+if __name__ == "__main__":
+    asyncio.run(main(sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), float(sys.argv[5])))

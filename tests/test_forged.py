@@ -1,0 +1,62 @@
+"""The forged messages that once stopped, wedged or poisoned a run: each is refused and counted, and
+the run learns what it learns undisturbed (DESIGN §5, §9)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from srmr_actors.config import RunConfig
+from srmr_actors.engine import train
+from srmr_actors.launcher import run_actors
+from srmr_actors.options import ActorOptions
+
+pytestmark = pytest.mark.timeout(300)
+HERE = Path(__file__).parent
+CFG = RunConfig(shape="3x2", episodes=6, steps=12, learner="agree-all", agreement="metropolis", rounds=3, seed=11,
+                alpha=0.05)
+
+
+def _opts() -> ActorOptions:
+    return ActorOptions.private(procs=2, startup_timeout=90, barrier_deadline=90, turn_deadline=30,
+                                round_deadline=30)
+
+
+def _attack(tmp_path: Path, attack: str, *, secure: bool, seconds: float = 150, cfg: RunConfig = CFG):
+    opts = _opts()
+    forger = subprocess.Popen([sys.executable, str(HERE / "forger.py"), opts.endpoint, opts.run, attack,
+                               str(CFG.steps), str(seconds)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        result = run_actors(cfg, opts, tmp_path, secure=secure)
+        out, err = forger.communicate(timeout=seconds + 60)
+    finally:
+        forger.kill()
+    return result, out.strip(), err
+
+
+@pytest.mark.parametrize("attack, where, kind", [
+    ("future-obs", "module_rejects", "episode"),
+    ("huge-reward", "module_rejects", "range"),
+    ("replay-ready", "rejects", "replay"),
+], ids=["obs-ep-2**62", "reward-1e300", "replayed-seq-0-ready"])
+def test_a_forged_message_is_refused_counted_and_changes_nothing(tmp_path, attack, where, kind):
+    """In a run without authentication (so the forger can reach it), the receivers' own checks."""
+    result, out, err = _attack(tmp_path, attack, secure=False)
+    assert out == f"sent {attack}", (out, err)
+    assert result.failure == "" and result.stop_reason == "finished"
+    assert result.world[where][kind] >= 1, (result.world["rejects"], result.world["module_rejects"])
+    assert np.array_equal(result.theta, train(CFG).theta)
+    assert np.abs(result.theta).max() < 1e3
+
+
+@pytest.mark.parametrize("attack", ["stop", "act"], ids=["world-ctl-stop", "forged-act"])
+def test_a_forger_without_the_secret_never_reaches_an_authenticated_run(tmp_path, attack):
+    """A stop or act with the right sender id is well formed; what keeps it out is authentication.
+    (The same forger does reach an unauthenticated run: the tests above count its messages.)"""
+    result, out, err = _attack(tmp_path, attack, secure=True, seconds=40)
+    assert out == f"missed {attack}", (out, err)
+    assert result.failure == "" and result.stop_reason == "finished"
+    assert sum(result.world["rejects"].values()) + sum(result.world["module_rejects"].values()) == 0
+    assert np.array_equal(result.theta, train(CFG).theta)
