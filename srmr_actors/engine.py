@@ -22,6 +22,7 @@ from world.actions import N_ACTIONS
 from world.lattice import rule_code, support_code
 
 from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code
+from .checkpoint import TrainState
 from .config import RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update
 from .streams import module_rng, world_rng
@@ -335,8 +336,15 @@ def train(
     theta0: np.ndarray | None = None,
     frozen: np.ndarray | None = None,
     progress: Callable[[int], None] | None = None,
+    resume: TrainState | None = None,
+    on_checkpoint: Callable[[TrainState], None] | None = None,
+    checkpoint_every: int = 0,
 ) -> TrainResult:
-    """Learn for cfg.episodes episodes; ``frozen`` marks observation rows GAPS must not change."""
+    """Learn for cfg.episodes episodes; ``frozen`` marks observation rows GAPS must not change.
+
+    ``on_checkpoint`` receives the trial's state every ``checkpoint_every`` episodes; ``resume``
+    continues from such a state, drawing what the uninterrupted trial would have drawn.
+    """
     alg = algorithm_code(cfg.agreement)
     if cfg.mode != "sync":
         raise ValueError("the in-process engine runs synchronous agreement only; use srmr run for --mode async")
@@ -352,17 +360,32 @@ def train(
     errors = np.empty(cfg.episodes)
     counts = np.empty(cfg.episodes, dtype=np.int64)
     done = 0
+    if resume is not None:
+        done = resume.done
+        theta = resume.theta.copy()
+        wrng.bit_generator.state = resume.world_rng
+        mrngs = [module_rng(cfg.seed, i) for i in range(len(resume.module_rngs))]
+        for rng, st in zip(mrngs, resume.module_rngs):
+            rng.bit_generator.state = st
+        rewards[:done], errors[:done], counts[:done] = resume.rewards, resume.agree_error, resume.n_modules
+    stage_end = 0
     for shape, episodes in stages:
         n = shape.n
+        stage_end += episodes
+        if done >= stage_end:
+            continue  # a stage a resumed trial has finished
         mrngs.extend(module_rng(cfg.seed, i) for i in range(len(mrngs), n))
-        if learner != CENTRALIZED:
+        if learner != CENTRALIZED and theta.shape[0] != n:
             theta = grow_theta(theta, n)
         expt = exp_table(theta)
         board = make_board(shape, cfg.steps)
         per_block = max(1, min(episodes, 2000, _DRAWS_PER_BLOCK // (2 * n * cfg.steps)))
-        stage_end = done + episodes
+        if checkpoint_every:
+            per_block = min(per_block, checkpoint_every)
         while done < stage_end:
             b = min(per_block, stage_end - done)
+            if checkpoint_every:  # blocks end on checkpoint episodes
+                b = min(b, checkpoint_every - done % checkpoint_every)
             u_world = wrng.random((b, cfg.steps, n))
             u_mod = np.stack([mrngs[i].random((b, cfg.steps)) for i in range(n)], axis=-1)
             alphas = np.array([cfg.alpha_at(e) for e in range(done, done + b)])
@@ -374,6 +397,10 @@ def train(
             done += b
             if progress is not None:
                 progress(b)
+            if on_checkpoint is not None and checkpoint_every and done % checkpoint_every == 0 \
+                    and done < cfg.episodes:
+                on_checkpoint(TrainState(cfg, done, theta, wrng.bit_generator.state,
+                                         [r.bit_generator.state for r in mrngs], rewards, errors, counts))
     return TrainResult(cfg, theta, rewards, errors, counts)
 
 

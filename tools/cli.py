@@ -17,8 +17,12 @@ COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.experiment_cli", "
 def _learn(args: argparse.Namespace) -> int:
     from .learn import learn
 
+    if args.resume:
+        learn(None, args.resume, resume=True, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
+        return 0
     learn(config_from_args(args), args.out, trials=args.trials, procs=args.procs,
-          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet)
+          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet,
+          checkpoint_every=args.checkpoint_every)
     return 0
 
 
@@ -109,6 +113,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-policy", metavar="NPZ", help="start from this policy's theta")
     p.add_argument("--freeze-init", action="store_true", help="freeze the rows the initial policy gives (non-zero)")
     p.add_argument("--out", default="results/learn", help="results directory (default: results/learn)")
+    p.add_argument("--checkpoint-every", type=int, default=1000, metavar="E",
+                   help="episodes between checkpoints of a single trial (default: 1000)")
+    p.add_argument("--resume", metavar="DIR", help="continue the interrupted trial in DIR from its last checkpoint "
+                                                    "(its own config; other flags are ignored)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_learn)
 

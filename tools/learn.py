@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from srmr_actors.checkpoint import CHECKPOINT, TrainState, load_state, save_state
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import TrainResult
+from srmr_actors.engine import TrainResult, train
 from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.files import check_writable
 from srmr_actors.policy import load_policy, save_policy
@@ -33,13 +35,45 @@ def write_result(out: Path, result: TrainResult) -> None:
     save_policy(out / "policy.npz", result.theta, cfg)
 
 
-def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None = None,
-          init_policy: str | None = None, freeze_init: bool = False, quiet: bool = False) -> list[TrainResult]:
-    """Run ``trials`` trials (seeds seed, seed+1, ...) and write the results directory ``out``."""
+def _one_trial(cfg: RunConfig, out: Path, theta0, frozen, state: TrainState | None, every: int, bar) -> TrainResult:
+    """One trial with checkpoints; on Ctrl-C the results up to the last checkpoint are written."""
+    def keep(st: TrainState) -> None:
+        st.frozen = frozen
+        save_state(out / CHECKPOINT, st)
+
+    try:
+        return train(cfg, theta0=theta0, frozen=frozen, progress=bar.update, resume=state, on_checkpoint=keep,
+                     checkpoint_every=every)
+    except KeyboardInterrupt:
+        bar.close()
+        if (out / CHECKPOINT).exists():
+            last = load_state(out / CHECKPOINT)
+            write_result(out, TrainResult(cfg, last.theta, last.rewards, last.agree_error, last.n_modules))
+            print(f"the {last.done} episodes up to the last checkpoint are in {out}/ (metrics.csv, policy.npz); "
+                  f"srmr learn --resume {out} continues", file=sys.stderr)
+        raise
+
+
+def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int | None = None,
+          init_policy: str | None = None, freeze_init: bool = False, quiet: bool = False,
+          resume: bool = False, checkpoint_every: int = 1000) -> list[TrainResult]:
+    """Run ``trials`` trials (seeds seed, seed+1, ...) and write the results directory ``out``.
+
+    A single trial checkpoints every ``checkpoint_every`` episodes to out/checkpoint.npz;
+    ``resume=True`` continues the trial checkpointed in ``out`` (its config, not ``cfg``), and ends
+    with the θ the uninterrupted trial would have. Ctrl-C writes the results up to the last checkpoint.
+    """
     out = Path(out)
-    theta0 = frozen = None
+    theta0 = frozen = state = None
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint-every {checkpoint_every}: need a whole number of episodes >= 1")
+    if resume:
+        state = load_state(out / CHECKPOINT)
+        cfg, frozen, trials = state.config, state.frozen, 1
+        if not quiet:
+            print(f"resuming {out}/ at episode {state.done} of {cfg.episodes}")
     check_writable(out)  # before minutes of training, not after
-    if init_policy:
+    if init_policy and state is None:
         theta0, _ = load_policy(init_policy)
         if freeze_init:
             frozen = np.abs(theta0).reshape(-1, cfg.n_obs, 9).sum(axis=(0, 2)) > 0
@@ -51,7 +85,13 @@ def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None
     def save(k: int, result: TrainResult) -> None:
         write_result(out / "trials" / f"trial-{k:03d}" if trials > 1 else out, result)
 
-    results = run_trials(cfgs, procs=procs, theta0=theta0, frozen=frozen, progress=bar.update, on_result=save)
+    if trials == 1:
+        bar.update(state.done if state is not None else 0)
+        results = [_one_trial(cfg, out, theta0, frozen, state, checkpoint_every, bar)]
+        save(0, results[0])
+        (out / CHECKPOINT).unlink(missing_ok=True)  # finished: nothing left to resume
+    else:
+        results = run_trials(cfgs, procs=procs, theta0=theta0, frozen=frozen, progress=bar.update, on_result=save)
     bar.close()
     rewards = np.array([r.rewards for r in results])
     if trials > 1:

@@ -1,0 +1,66 @@
+"""Kill a run mid-way with SIGKILL, resume it, and end with the θ of a run that was never interrupted."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from srmr_actors.checkpoint import CHECKPOINT, load_state
+from srmr_actors.policy import load_policy
+
+pytestmark = pytest.mark.timeout(600)
+SRMR = [sys.executable, "-m", "tools.cli"]
+ROOT = Path(__file__).resolve().parents[1]
+LEARN = ["learn", "--shape", "3x2", "--episodes", "60000", "--steps", "12", "--learner", "agree-all",
+         "--rounds", "2", "--alpha", "0.02", "--seed", "5", "--checkpoint-every", "3000", "--quiet"]
+
+
+def srmr(*args, timeout=400):
+    return subprocess.run([*SRMR, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _kill_after_checkpoint(args: list[str], checkpoint: Path, at_least: int) -> int:
+    """Start the command, SIGKILL it once its checkpoint holds ``at_least`` episodes; the episode it had."""
+    proc = subprocess.Popen([*SRMR, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if checkpoint.exists():
+                try:
+                    done = load_state(checkpoint).done
+                except ValueError:  # being replaced right now
+                    done = 0
+                if done >= at_least:
+                    os.kill(proc.pid, signal.SIGKILL)
+                    proc.wait(30)
+                    return done
+            time.sleep(0.05)
+        raise AssertionError(f"no checkpoint of {at_least} episodes: {proc.communicate(timeout=30)[1][-2000:]}")
+    finally:
+        proc.kill()
+
+
+def test_learn_killed_and_resumed_ends_with_the_uninterrupted_theta(tmp_path):
+    ref = srmr(*LEARN, "--out", str(tmp_path / "ref"))
+    assert ref.returncode == 0, ref.stderr
+    out = tmp_path / "killed"
+    done = _kill_after_checkpoint([*LEARN, "--out", str(out)], out / CHECKPOINT, 9000)
+    assert 9000 <= done < 60000
+    assert not (out / "policy.npz").exists(), "killed before the end, yet a final policy?"
+    resumed = srmr("learn", "--resume", str(out), "--quiet")
+    assert resumed.returncode == 0, resumed.stderr
+    expect, _ = load_policy(tmp_path / "ref" / "policy.npz")
+    theta, _ = load_policy(out / "policy.npz")
+    assert np.array_equal(theta, expect)
+    assert (out / "metrics.csv").read_text() == (tmp_path / "ref" / "metrics.csv").read_text()
+    assert not (out / CHECKPOINT).exists() and not list(out.rglob("*.tmp"))
+
+
+def test_resume_without_a_checkpoint_is_one_line(tmp_path):
+    p = srmr("learn", "--resume", str(tmp_path), "--quiet", timeout=60)
+    assert p.returncode != 0 and "no checkpoint" in p.stderr and len(p.stderr.strip().splitlines()) == 1
