@@ -37,7 +37,7 @@ def load_policy(path: str | Path) -> tuple[np.ndarray, RunConfig]:
         raise ValueError(f"{path}: no such file") from None
     except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         # an empty, truncated or CRC-damaged archive, or a config with a wrongly typed value
-        raise ValueError(f"{path}: not a readable srmr policy file ({type(exc).__name__}: {exc})") from None
+        raise ValueError(f"{path}: not an srmr policy file ({type(exc).__name__}: {exc})") from None
     if theta.ndim != 3 or theta.shape[1:] != (cfg.n_obs, 9):
         raise ValueError(f"{path}: theta has shape {theta.shape}, expected (G, {cfg.n_obs}, 9)")
     if not np.isfinite(theta).all():

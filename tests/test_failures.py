@@ -114,9 +114,9 @@ def _crc_damaged() -> bytes:
 
 
 @pytest.mark.parametrize("content, message", [
-    (b"", "not a readable srmr policy"),
-    (lambda: _policy()[:200], "not a readable srmr policy"),
-    (_crc_damaged, "not a readable srmr policy"),
+    (b"", "not an srmr policy"),
+    (lambda: _policy()[:200], "not an srmr policy"),
+    (_crc_damaged, "not an srmr policy"),
     (lambda: _policy(episodes="ten"), "'episodes'"),
     (lambda: _policy(np.full((2, 256, 9), np.nan)), "NaN or infinite"),
     (lambda: _policy(np.full((2, 256, 9), np.inf)), "NaN or infinite"),
