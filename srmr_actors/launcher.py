@@ -79,10 +79,11 @@ def _write_error(out: str, part: str, line: str, details: str = "") -> None:
 
 
 def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree_values: list[float] | None = None,
-                      secret: str | None = None) -> str:
+                      secret: str | None = None, resume=None) -> str:
     """Run the world service, writing metrics.csv and world.json as it goes (and when stopped);
     returns why it stopped, or raises RunFailed (endpoint taken, timeouts, results not writable)."""
     from .files import write_csv, write_json
+    from .resume import save_world_checkpoint
     from .transport.auth import Security
     from .transport.config import listen_refusal
     from .world_service import serve_world
@@ -113,6 +114,7 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
         state["world"] = world
         if rec.episode % opts.checkpoint_every == 0:
             checkpoint(world)
+            save_world_checkpoint(out_dir, world)
 
     async def main() -> str:
         task = asyncio.current_task()
@@ -121,7 +123,7 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
         try:
             values = None if agree_values is None else np.array(agree_values, dtype=np.float64)
             security = Security(secret, "world", opts.run) if secret else None
-            world = await serve_world(cfg, opts, on_episode, values, security)
+            world = await serve_world(cfg, opts, on_episode, values, security, resume)
             return world.stop_reason
         finally:
             world = world or state.get("world")
@@ -139,11 +141,11 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
 
 
 def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[float] | None = None,
-                  secret: str | None = None) -> None:
+                  secret: str | None = None, resume=None) -> None:
     """Process entry: the world service; exit status 1 (and out/world.error) unless it finished."""
     def body() -> None:
         reason = serve_world_files(RunConfig.from_dict(json.loads(cfg_json)), ActorOptions(**json.loads(opts_json)),
-                                   out, agree_values, secret)
+                                   out, agree_values, secret, resume)
         if reason != "finished":
             raise RunFailed(reason)
 
@@ -151,7 +153,7 @@ def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[fl
 
 
 def host_modules_files(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path,
-                       secret: str | None = None) -> str:
+                       secret: str | None = None, resume: tuple[Path, int] | None = None) -> str:
     """Host module actors ``ids`` until the world stops; returns the world's reason or raises RunFailed."""
     from .module_actor import JoinRefused, host_modules
     from .transport.auth import Security
@@ -161,7 +163,7 @@ def host_modules_files(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
     async def main() -> str:
         _stop_on_sigterm(asyncio.get_running_loop(), asyncio.current_task())
         security = Security(secret, "modules", opts.run) if secret else None
-        return await host_modules(cfg, opts, ids, Path(out), security)
+        return await host_modules(cfg, opts, ids, Path(out), security, resume)
 
     try:
         return asyncio.run(main())
@@ -173,11 +175,12 @@ def host_modules_files(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
         raise RunFailed(f"{name}: cannot write the policies in {out}: {exc.strerror} ({exc.filename})") from None
 
 
-def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str, secret: str | None = None) -> None:
+def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str, secret: str | None = None,
+                    resume: tuple[Path, int] | None = None) -> None:
     """Process entry: module actors ``ids``; exit status 1 (and out/modules-ID.error) unless the run finished."""
     def body() -> None:
         reason = host_modules_files(RunConfig.from_dict(json.loads(cfg_json)), ActorOptions(**json.loads(opts_json)),
-                                    ids, out, secret)
+                                    ids, out, secret, resume)
         if reason not in ("finished", "interrupted"):
             raise RunFailed(f"modules {ids[0]}-{ids[-1]}: {reason}")
 
@@ -258,8 +261,11 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
                kill_after: tuple[int, float] | None = None,
                agree_values: np.ndarray | None = None,
                trace: str | Path | None = None,
-               secure: bool = True) -> ActorRun:
+               secure: bool = True,
+               resume=None) -> ActorRun:
     """Start the world and the module processes, wait for the end, merge results into ``out``.
+
+    ``resume``: a :class:`resume.ResumePoint` of a run in ``out`` to continue from.
 
     ``secure``: the run gets a fresh secret, handed to every child as a spawn argument, and its
     sessions authenticate with it (transport/auth.py): a process without it cannot connect.
@@ -287,7 +293,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     ctx = mp.get_context("spawn")
     cfg_json, opts_json = cfg.to_json(), opts.to_json()
     values = None if agree_values is None else [float(v) for v in agree_values]
-    world = ctx.Process(target=world_process, args=(cfg_json, opts_json, str(out), values, secret), name="srmr-world")
+    world = ctx.Process(target=world_process, args=(cfg_json, opts_json, str(out), values, secret, resume),
+                        name="srmr-world")
     blocks = split_ids(cfg.n_modules, opts.procs)
     # --trace: the module processes bootstrap through the recorder's listener (trace/recorder.py)
     trace_listen = None
@@ -296,8 +303,10 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
 
         trace_listen = f"tcp/127.0.0.1:{free_port()}"
     mods_json = opts_json if trace_listen is None else opts.replace(endpoint=trace_listen).to_json()
-    mods = [ctx.Process(target=modules_process, args=(cfg_json, mods_json, ids, str(out), secret),
-                        name=f"srmr-modules-{ids[0]}") for ids in blocks]
+    mods = [ctx.Process(target=modules_process, name=f"srmr-modules-{ids[0]}",
+                        args=(cfg_json, mods_json, ids, str(out), secret,
+                              None if resume is None else (resume.modules[ids[0]], resume.episode)))
+            for ids in blocks]
     t0 = time.perf_counter()
     world.start()
     # -- trace (DESIGN §6): the recorder reaches the world, then the modules bootstrap through it --

@@ -26,6 +26,7 @@ from .files import write_atomic
 from .learner import AgreementState, ModuleLearner, RobustPushSum, warm_up
 from .options import ActorOptions
 from .private import config_digest
+from .resume import restore_modules, save_modules_checkpoint
 from .streams import shim_seed
 from .transport import keys
 from .transport.auth import Security
@@ -132,8 +133,8 @@ class ModuleActor:
             self.agree_s = time.perf_counter() - t_agree
             r_used = state.agreed_update(self.learner, alpha, int(body["n"]), cfg.n_obs)
         self.ep = ep + 1
-        if self.ep % host.opts.checkpoint_every == 0 and self.mid == min(host.actors):
-            host.checkpoint()
+        if self.ep % host.opts.checkpoint_every == 0 and all(a.ep == self.ep for a in host.actors.values()):
+            host.checkpoint(episode=self.ep)  # the last of this process's modules to finish the episode
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1
         self.stats_out.put({"r_used": r_used, "rejects": host.rejects.total, "agree_s": self.agree_s,
                             "sent": float(sent), "agree_sent": float(self.agree_out.sent),
@@ -204,7 +205,7 @@ class ModuleActor:
 
     def ready(self) -> None:
         """Tell the world this module is subscribed and meshed."""
-        self.stats_out.put({"r_used": 0.0, "rejects": 0, "ready": 1.0}, ep=0, t=0)
+        self.stats_out.put({"r_used": 0.0, "rejects": 0, "ready": 1.0}, ep=self.ep, t=0)
 
 
 class ModuleHost:
@@ -224,8 +225,10 @@ class ModuleHost:
         self.agree_seqs = SeqGuard(window=1 << 12)
         """agreement messages may be reordered by the delay shim, never repeated."""
         rng = np.random.default_rng(shim_seed(cfg.seed, min(ids)))
+        self.shim_rng = rng
         self.shim = Shim(parse_delay(opts.delay), opts.loss, rng, opts.per_link) \
             if (opts.delay != "0" or opts.loss > 0) else None
+        self.out = out
         self.actors = {mid: ModuleActor(mid, self) for mid in ids}
         self._store: dict[tuple[int, int], dict[int, np.ndarray]] = {}
         self.agree_in = bus.subscribe(keys.module_wildcard(opts.run, "agree"))
@@ -366,8 +369,11 @@ class ModuleHost:
             presence.close()
             world.close()
 
-    def checkpoint(self) -> None:
+    def checkpoint(self, episode: int | None = None) -> None:
+        """The policies for the launcher to merge; at an episode checkpoint also the state to resume from."""
         save_parts(self.parts_path, self)
+        if episode is not None:
+            save_modules_checkpoint(self.out, self, episode)
 
 
 def save_parts(path: Path, host: ModuleHost) -> None:
@@ -388,12 +394,15 @@ class JoinRefused(RuntimeError):
 
 
 async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: Path,
-                       security: Security | None = None) -> str:
-    """Run the module actors ``ids`` until the world stops; their policies go to out/parts/."""
+                       security: Security | None = None, resume: tuple[Path, int] | None = None) -> str:
+    """Run the module actors ``ids`` until the world stops; their policies go to out/parts/.
+    ``resume=(checkpoint file, episode)`` starts them where a checkpoint left them (resume.py)."""
     async with Bus(zenoh_config(connect=[opts.endpoint], security=security)) as bus:
         with contextlib.ExitStack() as tokens:
             warm_up(cfg)
             host = ModuleHost(cfg, opts, ids, bus, out)
+            if resume is not None:
+                restore_modules(host, *resume)
             for mid in ids:
                 tokens.enter_context(bus.token(keys.alive_module(opts.run, mid)))
             tasks: list[asyncio.Task] = []

@@ -21,6 +21,7 @@ from world import Lattice, turn_order
 from .config import RunConfig
 from .options import ActorOptions
 from .private import config_digest
+from .resume import ResumePoint, restore_world
 from .streams import world_rng
 from .transport import keys
 from .transport.auth import Security
@@ -287,7 +288,8 @@ class WorldService:
 
 
 async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
-                      agree_values: np.ndarray | None = None, security: Security | None = None) -> WorldService:
+                      agree_values: np.ndarray | None = None, security: Security | None = None,
+                      resume: ResumePoint | None = None) -> WorldService:
     """Listen on opts.endpoint, wait for every module, play cfg.episodes episodes, then stop them.
 
     Beside its token the world holds one naming its config digest: modules join only a world that
@@ -295,12 +297,14 @@ async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
     async with Bus(zenoh_config(listen=[opts.endpoint], security=security)) as bus:
         with bus.token(keys.alive_world(opts.run)), bus.token(keys.world_config(opts.run, config_digest(cfg))):
             world = WorldService(cfg, opts, bus, agree_values)
+            if resume is not None:
+                restore_world(world, resume)
             tasks = [asyncio.create_task(c) for c in (world.serve_acts(), world.serve_stats(), world.watch_modules())]
             reason = "finished"
             try:
                 world.warm_up()
                 await world.wait_ready()
-                for _ in range(cfg.episodes):
+                for _ in range(cfg.episodes - world.ep):
                     rec = await world.run_episode()
                     if on_episode is not None:
                         on_episode(world, rec)

@@ -1,5 +1,7 @@
 """Kill a run mid-way with SIGKILL, resume it, and end with the θ of a run that was never interrupted."""
 
+import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -64,3 +66,44 @@ def test_learn_killed_and_resumed_ends_with_the_uninterrupted_theta(tmp_path):
 def test_resume_without_a_checkpoint_is_one_line(tmp_path):
     p = srmr("learn", "--resume", str(tmp_path), "--quiet", timeout=60)
     assert p.returncode != 0 and "no checkpoint" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+RUN = ["--shape", "3x2", "--episodes", "400", "--steps", "6", "--learner", "agree-all", "--agreement", "metropolis",
+       "--rounds", "2", "--alpha", "0.05", "--seed", "3"]
+
+
+def test_run_killed_whole_and_resumed_ends_with_the_uninterrupted_theta(tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([*SRMR, "run", *RUN, "--checkpoint-every", "20", "--quiet", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        done = 0
+        while time.monotonic() < deadline and proc.poll() is None and done < 100:
+            time.sleep(0.05)
+            world = out / "world.json"
+            try:
+                done = json.loads(world.read_text())["episodes_done"] if world.exists() else 0
+            except (ValueError, KeyError):
+                done = 0
+        assert done >= 100 and proc.poll() is None, "the run did not get far enough to be killed mid-way"
+        os.killpg(proc.pid, signal.SIGKILL)  # the launcher and every part at once
+        proc.wait(30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    killed_at = json.loads((out / "world.json").read_text())["episodes_done"]
+    assert killed_at < 400
+    resumed = srmr("run", "--resume", str(out), "--quiet")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    learn = srmr("learn", *RUN, "--out", str(tmp_path / "learn"), "--quiet")
+    assert learn.returncode == 0, learn.stderr
+    expect, _ = load_policy(tmp_path / "learn" / "policy.npz")
+    theta, _ = load_policy(out / "policy.npz")
+    assert np.array_equal(theta, expect)
+    rows = (out / "metrics.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == list(range(1, 401))
+    learned = [r.split(",")[1] for r in (tmp_path / "learn" / "metrics.csv").read_text().splitlines()[1:]]
+    assert [r.split(",")[1] for r in rows] == learned
+    assert json.loads((out / "config.json").read_text())["resumed_from_episode"] <= killed_at
+    assert not list(out.rglob("*.tmp"))

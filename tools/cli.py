@@ -43,6 +43,9 @@ def _bench(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from .run import run
 
+    if args.resume:
+        run(None, None, args.resume, quiet=args.quiet, trace=args.trace, resume=True)
+        return 0
     run(config_from_args(args), options_from_args(args), args.out, quiet=args.quiet, trace=args.trace)
     return 0
 
@@ -123,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh", run=None, endpoint=None)
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
+    p.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR from its last checkpoint "
+                                                    "(its own config and options; other flags are ignored)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_run)
 

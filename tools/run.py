@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import sys
 from pathlib import Path
 
@@ -18,9 +19,11 @@ from srmr_actors.launcher import (
     host_modules_files,
     run_actors,
     serve_world_files,
+    split_ids,
 )
 from srmr_actors.options import ActorOptions
 from srmr_actors.private import config_digest
+from srmr_actors.resume import resume_point
 from srmr_actors.transport.auth import read_secret_file, write_secret_file
 
 from .results import plot_curves, write_config
@@ -40,31 +43,37 @@ def check_actor_config(cfg: RunConfig) -> None:
         raise ValueError("incremental growth runs in the in-process engine (srmr learn)")
 
 
-def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = False,
-        trace: str | Path | None = None):
+def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, quiet: bool = False,
+        trace: str | Path | None = None, resume: bool = False):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
     ``trace``: also record every message to this MCAP file (DESIGN §6) and report its gaps.
+    ``resume``: continue the interrupted run in ``out`` (its own config and options, under a fresh
+    run id and port) from the newest checkpoint every part saved.
     Raises RunFailed (after writing and naming what the run left) if any part of it failed.
     """
-    check_actor_config(cfg)
     out = Path(out)
+    point = None
+    if resume:
+        cfg, opts, point = _resume(out)
+    check_actor_config(cfg)
     check_before_launch(opts, out)
-    if (out / "metrics.csv").exists():
-        raise ValueError(f"{out} holds the results of a run already; choose another --out")
+    if point is None and (out / "metrics.csv").exists():
+        raise ValueError(f"{out} holds the results of a run already; choose another --out (or --resume {out})")
     write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
-                 endpoint=opts.endpoint)
+                 endpoint=opts.endpoint, **({"resumed_from_episode": point.episode} if point else {}))
     if not quiet:
-        print(f"run {opts.run} on {opts.endpoint} (authenticated sessions), results in {out}/")
+        again = f", resuming at episode {point.episode}" if point else ""
+        print(f"run {opts.run} on {opts.endpoint} (authenticated sessions){again}, results in {out}/")
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
-               f"({opts.procs} procs)", disable=quiet)
+               f"({opts.procs} procs)", disable=quiet, initial=point.episode if point else 0)
 
     def on_end(ep: int, reward: float) -> None:
         bar.update(1)
         bar.set_postfix(reward=f"{reward:+.2f}")
 
     try:
-        result = run_actors(cfg, opts, out, on_end=on_end, trace=trace)
+        result = run_actors(cfg, opts, out, on_end=on_end, trace=trace, resume=point)
     finally:
         bar.close()
     rewards = np.atleast_1d(result.rewards)
@@ -95,6 +104,19 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
     if result.failure:
         raise RunFailed(result.failure)
     return result
+
+
+def _resume(out: Path):
+    """The config, fresh options and resume point of the interrupted run in ``out``."""
+    try:
+        saved = json.loads((out / "config.json").read_text())
+        cfg = RunConfig.from_dict(saved["config"])
+        opts = ActorOptions(**saved["options"]).fresh()
+    except FileNotFoundError:
+        raise ValueError(f"{out}: no config.json, so no run to resume") from None
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{out}/config.json is not an srmr run's ({type(exc).__name__}: {exc})") from None
+    return cfg, opts, resume_point(out, split_ids(cfg.n_modules, opts.procs))
 
 
 def _secret(secret_file: str | None, *, create: bool) -> str | None:
