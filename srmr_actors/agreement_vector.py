@@ -25,6 +25,7 @@ WEIGHT = -1
 """Index of the push-sum weight (when push-sum runs)."""
 
 
+@njit(cache=True)
 def vector_length(entries: int, push_sum: bool) -> int:
     """Length of a vector whose tables hold ``entries`` entries each (rows x 9, or 0 for the reward alone)."""
     return 1 + 2 * entries + (1 if push_sum else 0)

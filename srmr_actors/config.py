@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from world import Shape, shape_from_spec
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
+from world.observation import n_observations
 
 from .agreement import ALGORITHMS
 
@@ -89,7 +90,7 @@ class RunConfig:
     @property
     def n_obs(self) -> int:
         """Observation count: 256 Moore patterns, doubled by the support bit."""
-        return 512 if self.support != "off" else 256
+        return n_observations(self.support)
 
     @property
     def final_shape(self) -> Shape:

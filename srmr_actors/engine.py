@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -22,11 +23,13 @@ from world.actions import N_ACTIONS
 from world.lattice import rule_code, support_code
 
 from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code
+from .agreement_vector import REWARD, pack, unpack, vector_length
 from .config import RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update
 from .streams import module_rng, world_rng
 
-__all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board"]
+__all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board", "Policy", "Rules", "Learning", "Draws",
+           "BlockOut"]
 
 CENTRALIZED, LOCAL, AGREE_REWARD, AGREE_ALL = 0, 1, 2, 3
 LEARNER_CODES = {"centralized": CENTRALIZED, "local": LOCAL, "agree-reward": AGREE_REWARD, "agree-all": AGREE_ALL}
@@ -48,19 +51,80 @@ class TrainResult:
     """Module count per episode (changes with growth)."""
 
 
-@dataclass
-class Board:
-    """A grid big enough for every position reachable in one episode, with the cut-vertex workspace."""
+class Board(NamedTuple):
+    """The lattice in the engine's layout: a grid big enough for every position one episode reaches."""
 
     grid: np.ndarray
     ox: int
     oy: int
     pos: np.ndarray
+    """(N, 2) cells now."""
     init: np.ndarray
-    queue: np.ndarray
-    mark: np.ndarray
-    label: np.ndarray
-    stamp: np.ndarray
+    """(N, 2) cells at the start of every episode."""
+    search: K.Search
+    euler: np.ndarray
+    """(1,): the Euler sum, kept current by every move."""
+
+
+class Policy(NamedTuple):
+    """The learners' tables: theta (G, O, 9), its exp cache, and the rows GAPS must not change (O,)."""
+
+    theta: np.ndarray
+    expt: np.ndarray
+    frozen: np.ndarray
+
+
+class Rules(NamedTuple):
+    """How decisions are screened and moves restricted (codes of ``world.lattice``)."""
+
+    prescreen: bool
+    support: int
+    rule: int
+
+
+class Learning(NamedTuple):
+    """Who learns from what: the learner code, and the agreement algorithm and its rounds K."""
+
+    learner: int
+    alg: int
+    rounds: int
+
+
+class Draws(NamedTuple):
+    """A block's numbers: the learning rate per episode (B,) and the uniforms (B, T, N) of the world's
+    turn order and of the modules' decisions."""
+
+    alphas: np.ndarray
+    world: np.ndarray
+    modules: np.ndarray
+
+
+class BlockOut(NamedTuple):
+    """Per episode of a block: the global reward, and the reward agreement error max_i |R_i - mean R|."""
+
+    rewards: np.ndarray
+    agree_error: np.ndarray
+
+
+class Counters(NamedTuple):
+    """One episode's GAPS counters per learner g: N (G, O, 9), E (G, O, 9), and the rows visited."""
+
+    n_oa: np.ndarray
+    e_oa: np.ndarray
+    visited: np.ndarray
+    """(G, O): row o was visited."""
+    rows: np.ndarray
+    """(G, O): the visited rows in visiting order, ``n_rows[g]`` of them."""
+    n_rows: np.ndarray
+
+
+class Scratch(NamedTuple):
+    """Per-decision buffers: the legal mask, the action probabilities, and the turn order's sort."""
+
+    mask: np.ndarray
+    probs: np.ndarray
+    order: np.ndarray
+    order_tmp: np.ndarray
 
 
 def make_board(shape: Shape, steps: int) -> Board:
@@ -77,11 +141,7 @@ def make_board(shape: Shape, steps: int) -> Board:
         grid[x + ox, y + oy] = -1
     for i, (x, y) in enumerate(cells):
         grid[x + ox, y + oy] = i + 1
-    n = len(cells)
-    stamp = np.zeros(K.WORK_SIZE, np.int64)
-    stamp[K.EULER] = K.euler_sum(grid, ox, oy, cells)
-    return Board(grid, ox, oy, cells.copy(), cells.copy(), np.zeros(4 * n, np.int64), np.zeros(n, np.int64),
-                 np.zeros(n, np.int64), stamp)
+    return Board(grid, ox, oy, cells.copy(), cells.copy(), K.new_search(len(cells)), K.new_euler(grid, ox, oy, cells))
 
 
 @njit(cache=True)
@@ -150,10 +210,11 @@ def _csr_from_grid(grid, ox, oy, pos):
 
 
 @njit(cache=True)
-def _agree(X, grid, ox, oy, pos, alg, rounds):
+def _agree(X, board, learning):
     """Agree on the rows of X. Push-sum carries a weight as an extra last column and estimates s / w."""
     n, m = X.shape
-    indptr, indices = _csr_from_grid(grid, ox, oy, pos)
+    pos, alg, rounds = board.pos, learning.alg, learning.rounds
+    indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, pos)
     if alg != PUSH_SUM:
         return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4))
     Xw = np.empty((n, m + 1))
@@ -178,12 +239,14 @@ def _max_error(est, mean_r) -> float:
 
 
 @njit(cache=True)
-def _play(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, prescreen, support, rule,
-          u_world, u_mod, counters, scratch):
+def _play(board, policy, rules, u_world, u_mod, counters, scratch):
     """One episode from the initial shape: T timesteps, every module one turn each, in the drawn order.
     Each decision adds to N_oa (action taken) and E_oa (the probabilities used)."""
+    grid, ox, oy, pos, init, euler = board.grid, board.ox, board.oy, board.pos, board.init, board.euler
+    theta, expt = policy.theta, policy.expt
     n_oa, e_oa, visited, rows, n_rows = counters
     mask, probs, order, order_tmp = scratch
+    support, rule = rules.support, rules.rule
     n = pos.shape[0]
     groups = theta.shape[0]
     for i in range(n):
@@ -192,18 +255,18 @@ def _play(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, presc
         pos[i, 0] = init[i, 0]
         pos[i, 1] = init[i, 1]
         grid[pos[i, 0] + ox, pos[i, 1] + oy] = i + 1
-    stamp[K.EULER] = K.euler_sum(grid, ox, oy, pos)
+    euler[0] = K.euler_sum(grid, ox, oy, pos)
     for t in range(u_world.shape[0]):
         _stable_argsort(u_world[t], order, order_tmp)
         for i in order:
             g = 0 if groups == 1 else i
             o = K.observation(grid, ox, oy, pos[i, 0], pos[i, 1], support)
-            bits, search = K.local_legality(grid, ox, oy, pos, i, support, rule, stamp)
-            if prescreen:
-                if search and K.splits_robot(grid, ox, oy, pos, i, queue, mark, label, stamp):
+            bits, search = K.local_legality(grid, ox, oy, pos, i, support, rule, euler)
+            if rules.prescreen:
+                if search and K.splits_robot(grid, ox, oy, pos, i, board.search):
                     bits = 1
                 search = False
-                for k in range(9):
+                for k in range(N_ACTIONS):
                     mask[k] = (bits >> k) & 1 == 1
             a = decide(theta, expt, g, o, mask, u_mod[t, i], probs)
             if not visited[g, o]:
@@ -211,36 +274,38 @@ def _play(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, presc
                 rows[g, n_rows[g]] = o
                 n_rows[g] += 1
             n_oa[g, o, a] += 1.0
-            for k in range(9):
+            for k in range(N_ACTIONS):
                 e_oa[g, o, k] += probs[k]
             if (bits >> a) & 1 and a != 0 and not (
-                    search and K.splits_robot(grid, ox, oy, pos, i, queue, mark, label, stamp)):
-                K.move(grid, ox, oy, pos, i, a, stamp)
+                    search and K.splits_robot(grid, ox, oy, pos, i, board.search)):
+                K.move(grid, ox, oy, pos, i, a, euler)
 
 
 @njit(cache=True)
-def _learn(learner, theta, expt, frozen, counters, r, alpha, grid, ox, oy, pos, alg, rounds, n_hat, e_hat) -> float:
-    """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3); returns the reward agreement error."""
+def _learn(learning, policy, counters, r, alpha, board, hat) -> float:
+    """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3); returns the reward agreement
+    error. ``hat`` is two (O, 9) buffers for the agreed counter tables."""
+    theta, expt, frozen = policy
     n_oa, e_oa, visited, rows, n_rows = counters
     n = r.shape[0]
     mean_r = 0.0
     for i in range(n):
         mean_r += r[i]
     mean_r /= n
-    if learner == CENTRALIZED:
+    if learning.learner == CENTRALIZED:
         gaps_update(theta[0], expt[0], n_oa[0], e_oa[0], rows[0], n_rows[0], alpha * mean_r, frozen)
         return 0.0
-    if learner == LOCAL:
+    if learning.learner == LOCAL:
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * r[i], frozen)
         return 0.0
-    if learner == AGREE_REWARD:
+    if learning.learner == AGREE_REWARD:
         X = np.empty((n, 1))
         for i in range(n):
-            X[i, 0] = r[i]
-        est = _agree(X, grid, ox, oy, pos, alg, rounds)
+            X[i, REWARD] = r[i]
+        est = _agree(X, board, learning)
         for i in range(n):
-            gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * est[i, 0], frozen)
+            gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * est[i, REWARD], frozen)
         return _max_error(est, mean_r)
     # agree-all: reward and both counter tables, on the union of visited rows
     union = np.zeros(theta.shape[1], dtype=np.bool_)
@@ -253,20 +318,14 @@ def _learn(learner, theta, expt, frozen, counters, r, alpha, grid, ox, oy, pos, 
         if union[o]:
             urows[nu] = o
             nu += 1
-    X = np.empty((n, 1 + 2 * nu * 9))
+    X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
     for i in range(n):
-        X[i, 0] = r[i]
-        for u in range(nu):
-            for a in range(9):
-                X[i, 1 + u * 9 + a] = n_oa[i, urows[u], a]
-                X[i, 1 + (nu + u) * 9 + a] = e_oa[i, urows[u], a]
-    est = _agree(X, grid, ox, oy, pos, alg, rounds)
+        pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
+    est = _agree(X, board, learning)
+    n_hat, e_hat = hat
     for i in range(n):
-        for u in range(nu):
-            for a in range(9):
-                n_hat[urows[u], a] = est[i, 1 + u * 9 + a]
-                e_hat[urows[u], a] = est[i, 1 + (nu + u) * 9 + a]
-        gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, 0], n), frozen)
+        unpack(est[i], urows, nu, n_hat, e_hat)
+        gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, REWARD], n), frozen)
     return _max_error(est, mean_r)
 
 
@@ -284,27 +343,25 @@ def _clear(counters) -> None:
 
 
 @njit(cache=True)
-def run_block(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, frozen, learner, prescreen, support, rule,
-              alphas, u_world, u_mod, alg, rounds, rewards_out, agree_err_out):
-    """Run len(alphas) episodes, learning after each; u_world and u_mod (B, T, N) are the draws."""
-    n = pos.shape[0]
+def run_block(board, policy, rules, learning, draws, out):
+    """Run len(draws.alphas) episodes, learning after each; results go to ``out`` (BlockOut of B)."""
+    n = board.pos.shape[0]
+    theta = policy.theta
     groups, n_obs = theta.shape[0], theta.shape[1]
-    counters = (np.zeros_like(theta), np.zeros_like(theta), np.zeros((groups, n_obs), dtype=np.bool_),
-                np.empty((groups, n_obs), dtype=np.int64), np.zeros(groups, dtype=np.int64))
-    scratch = (np.ones(9, dtype=np.bool_), np.empty(9), np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
-    n_hat = np.zeros((n_obs, 9))
-    e_hat = np.zeros((n_obs, 9))
+    counters = Counters(np.zeros_like(theta), np.zeros_like(theta), np.zeros((groups, n_obs), dtype=np.bool_),
+                        np.empty((groups, n_obs), dtype=np.int64), np.zeros(groups, dtype=np.int64))
+    scratch = Scratch(np.ones(N_ACTIONS, dtype=np.bool_), np.empty(N_ACTIONS), np.empty(n, dtype=np.int64),
+                      np.empty(n, dtype=np.int64))
+    hat = (np.zeros((n_obs, N_ACTIONS)), np.zeros((n_obs, N_ACTIONS)))
     r = np.empty(n)
-    for b in range(alphas.shape[0]):
-        _play(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, prescreen, support, rule,
-              u_world[b], u_mod[b], counters, scratch)
+    for b in range(draws.alphas.shape[0]):
+        _play(board, policy, rules, draws.world[b], draws.modules[b], counters, scratch)
         total = 0.0
         for i in range(n):
-            r[i] = pos[i, 0] - init[i, 0]
+            r[i] = board.pos[i, 0] - board.init[i, 0]
             total += r[i]
-        rewards_out[b] = total / n
-        agree_err_out[b] = _learn(learner, theta, expt, frozen, counters, r, alphas[b], grid, ox, oy, pos, alg,
-                                  rounds, n_hat, e_hat)
+        out.rewards[b] = total / n
+        out.agree_error[b] = _learn(learning, policy, counters, r, draws.alphas[b], board, hat)
         _clear(counters)
 
 
@@ -345,6 +402,8 @@ def train(
     if frozen.shape != (cfg.n_obs,):
         raise ValueError(f"frozen rows mask has shape {frozen.shape}; need ({cfg.n_obs},)")
     stages = cfg.stages
+    rules = Rules(cfg.prescreen, support_code(cfg.support), rule_code(cfg.support_rule))
+    learning = Learning(learner, alg, cfg.rounds)
     wrng = world_rng(cfg.seed)
     mrngs: list[np.random.Generator] = []
     theta = initial_theta(cfg, stages[0][0].n, theta0)
@@ -366,10 +425,8 @@ def train(
             u_world = wrng.random((b, cfg.steps, n))
             u_mod = np.stack([mrngs[i].random((b, cfg.steps)) for i in range(n)], axis=-1)
             alphas = np.array([cfg.alpha_at(e) for e in range(done, done + b)])
-            run_block(board.grid, board.ox, board.oy, board.pos, board.init, board.queue, board.mark,
-                      board.label, board.stamp, theta, expt, frozen, learner, cfg.prescreen, support_code(cfg.support),
-                      rule_code(cfg.support_rule), alphas, u_world, u_mod, alg, cfg.rounds,
-                      rewards[done:done + b], errors[done:done + b])
+            run_block(board, Policy(theta, expt, frozen), rules, learning, Draws(alphas, u_world, u_mod),
+                      BlockOut(rewards[done:done + b], errors[done:done + b]))
             counts[done:done + b] = n
             done += b
             if progress is not None:

@@ -35,7 +35,7 @@ class ModuleLearner:
         self.cfg = cfg
         self.theta = np.zeros((cfg.n_obs, N_ACTIONS)) if theta0 is None else np.array(theta0, dtype=np.float64)
         if self.theta.shape != (cfg.n_obs, N_ACTIONS):
-            raise ValueError(f"module {module_id}: theta has shape {self.theta.shape}, need ({cfg.n_obs}, 9)")
+            raise ValueError(f"module {module_id}: theta has shape {self.theta.shape}, need ({cfg.n_obs}, {N_ACTIONS})")
         self.expt = exp_table(self.theta)
         self._theta3 = self.theta[None]  # views: decide indexes (G, O, 9) tables
         self._expt3 = self.expt[None]

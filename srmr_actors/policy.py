@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from world.actions import N_ACTIONS
+
 from .config import RunConfig
 from .files import write_atomic
 
@@ -33,6 +35,6 @@ def load_policy(path: str | Path) -> tuple[np.ndarray, RunConfig]:
             cfg = RunConfig.from_dict(json.loads(str(data["config"])))
     except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path}: not an srmr policy file ({exc})") from None
-    if theta.ndim != 3 or theta.shape[1:] != (cfg.n_obs, 9):
-        raise ValueError(f"{path}: theta has shape {theta.shape}, expected (G, {cfg.n_obs}, 9)")
+    if theta.ndim != 3 or theta.shape[1:] != (cfg.n_obs, N_ACTIONS):
+        raise ValueError(f"{path}: theta has shape {theta.shape}, expected (G, {cfg.n_obs}, {N_ACTIONS})")
     return theta, cfg

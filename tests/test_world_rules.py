@@ -936,9 +936,8 @@ def test_is_stuck_needs_ten_timesteps() -> None:
     ("##\n.#", 0),
 ])
 def test_euler_sum_counts_holes(art, holes):
-    from world import kernels as K
     lat = Lattice(shape_from_ascii(art).cells)
-    assert lat._stamp[K.EULER] == 4 * (1 - holes)
+    assert lat._euler[0] == 4 * (1 - holes)
 
 
 def test_euler_sum_stays_exact_through_random_moves():
@@ -951,4 +950,4 @@ def test_euler_sum_stays_exact_through_random_moves():
         legal = np.flatnonzero(lat.legal_mask(i))
         lat.step(i, int(rng.choice(legal)))
         fresh = K.euler_sum(lat._grid, lat._ox, lat._oy, lat._pos)
-        assert lat._stamp[K.EULER] == fresh
+        assert lat._euler[0] == fresh

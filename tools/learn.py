@@ -13,6 +13,7 @@ from srmr_actors.engine import TrainResult
 from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.policy import load_policy, save_policy
 from srmr_actors.trials import run_trials
+from world.actions import N_ACTIONS
 
 from .results import claim_out, plot_curves, write_config, write_csv, write_json
 
@@ -42,7 +43,7 @@ def learn(cfg: RunConfig, out: str | Path, *, trials: int = 1, procs: int | None
     if init_policy:
         theta0, _ = load_policy(init_policy)
         if freeze_init:
-            frozen = np.abs(theta0).reshape(-1, cfg.n_obs, 9).sum(axis=(0, 2)) > 0
+            frozen = np.abs(theta0).reshape(-1, cfg.n_obs, N_ACTIONS).sum(axis=(0, 2)) > 0
     cfgs = [cfg.replace(seed=cfg.seed + k) for k in range(trials)]
     procs = procs or min(trials, os.cpu_count() or 1)
     bar = tqdm(total=cfg.episodes * trials, unit="ep", desc=f"learn {cfg.learner} {cfg.final_shape.name}",

@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from .actions import ACTIONS
+from .observation import N_MOORE
 
 __all__ = ["reference_action", "preference_order", "PREFERENCES"]
 
@@ -71,7 +72,7 @@ _TABLE = tuple((ACTIONS.index(a), _bits(solid), _bits(free)) for a, solid, free 
 
 def preference_order(obs: int) -> tuple[int, ...]:
     """The actions this observation's row tries, best first (NOP, 0, when none is legal)."""
-    moore = obs & 0xFF
+    moore = obs & (N_MOORE - 1)
     order: list[int] = []
     for a, solid, free in _TABLE:
         if moore & solid == solid and not moore & free and a not in order:
@@ -81,7 +82,7 @@ def preference_order(obs: int) -> tuple[int, ...]:
 
 def reference_action(obs: int, mask: np.ndarray) -> int:
     """The first legal action of ``preference_order(obs)``, else NOP."""
-    moore = obs & 0xFF
+    moore = obs & (N_MOORE - 1)
     for a, solid, free in _TABLE:
         if mask[a] and moore & solid == solid and not moore & free:
             return a

@@ -2,13 +2,14 @@
 
 The lattice lives in an int32 occupancy grid indexed ``grid[x + ox, y + oy]``:
 ``0`` free, ``-1`` fixed solid (ground or terrain), ``k > 0`` module ``k - 1``.
-``pos`` holds module positions in world coordinates. A small workspace
-(``queue`` of 4 N ids, ``mark`` and ``label`` of N, ``stamp`` of WORK_SIZE: a counter, the search's
-heads, tails and parents, and the Euler sum that tells whether the robot has holes) serves the
-cut-vertex test without allocating.
+``pos`` holds module positions in world coordinates. ``euler`` (one int) is the robot's Euler sum,
+kept current by every move, which tells whether the robot has holes; a :class:`Search` holds the
+scratch arrays of the cut-vertex search, allocated once per lattice, so no test allocates.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -17,16 +18,45 @@ from .actions import DX, DY
 from .observation import N_MOORE, SUPPORT_BIT
 
 __all__ = [
-    "SUPPORT_OFF", "SUPPORT_1HOP", "SUPPORT_MULTIHOP", "RULE_FREEZE", "RULE_NO_OVERHANG",
-    "WORK_SIZE", "EULER", "euler_sum", "observe", "observation", "lacks_support", "local_legality",
+    "SUPPORT_OFF", "SUPPORT_1HOP", "SUPPORT_MULTIHOP", "RULE_FREEZE", "RULE_NO_OVERHANG", "NO_HOLES",
+    "Search", "new_search", "new_euler", "euler_sum", "observe", "observation", "lacks_support", "local_legality",
     "splits_robot", "legal_bits", "move", "step", "is_cut_vertex",
 ]
 
 SUPPORT_OFF, SUPPORT_1HOP, SUPPORT_MULTIHOP = 0, 1, 2
-WORK_SIZE = 14
-_HEAD, _TAIL, _PARENT = 1, 5, 9
-EULER = 13  # stamp[EULER] = 4 (components - holes) of the modules; 4 means one piece, no hole
 RULE_FREEZE, RULE_NO_OVERHANG = 0, 1
+NO_HOLES = 4
+"""The Euler sum 4 (components - holes) of a robot in one piece without a hole."""
+
+
+class Search(NamedTuple):
+    """Scratch of :func:`splits_robot`: up to four searches grown at once, one per face neighbour."""
+
+    queue: np.ndarray
+    """4 N module ids: search l's queue is ``queue[l * N:(l + 1) * N]``."""
+    mark: np.ndarray
+    """N: the visit number at which each module was reached."""
+    label: np.ndarray
+    """N: which search reached each module."""
+    visit: np.ndarray
+    """(1,): this search's visit number (one more per search, so ``mark`` never needs clearing)."""
+    heads: np.ndarray
+    """(4,): next queue slot to expand, per search."""
+    tails: np.ndarray
+    """(4,): next free queue slot, per search."""
+    parents: np.ndarray
+    """(4,): union-find of searches that met."""
+
+
+def new_search(n: int) -> Search:
+    """The search scratch for a robot of n modules."""
+    return Search(np.zeros(4 * n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(1, np.int64),
+                  np.zeros(4, np.int64), np.zeros(4, np.int64), np.zeros(4, np.int64))
+
+
+def new_euler(grid: np.ndarray, ox: int, oy: int, pos: np.ndarray) -> np.ndarray:
+    """The robot's Euler sum as a one-element array that :func:`move` keeps current."""
+    return np.array([euler_sum(grid, ox, oy, pos)], dtype=np.int64)
 
 _DX = DX
 _DY = DY
@@ -212,7 +242,7 @@ def _quads_around(grid, ox, oy, x0, y0, x1, y1) -> int:
 
 
 @njit(cache=True, inline="always")
-def local_legality(grid, ox, oy, pos, i, support, rule, stamp):
+def local_legality(grid, ox, oy, pos, i, support, rule, euler):
     """(bits, search): module i's legal actions as bits (bit a = action a) by every rule that reads
     its neighbourhood, and whether the robot itself must still be searched (``splits_robot``).
 
@@ -229,7 +259,7 @@ def local_legality(grid, ox, oy, pos, i, support, rule, stamp):
         return 1, False
     search = False
     if not LOCALLY_CONNECTED[module]:
-        if stamp[EULER] == 4:
+        if euler[0] == NO_HOLES:
             # No holes: a path joining two ring runs would close a loop of modules around a ring gap,
             # i.e. a hole (4-connected modules enclose 8-connected free space). So i is a cut vertex.
             return 1, False
@@ -242,36 +272,37 @@ def local_legality(grid, ox, oy, pos, i, support, rule, stamp):
 
 
 @njit(cache=True)
-def splits_robot(grid, ox, oy, pos, i, queue, mark, label, stamp) -> bool:
+def splits_robot(grid, ox, oy, pos, i, search) -> bool:
     """Whether the other modules fall apart without module i, by searching the robot."""
     x = pos[i, 0]
     y = pos[i, 1]
     # Grow one search per face neighbour, round robin. Searches that meet merge; if all
     # merge, i is not a cut vertex. If a search runs dry first, its side is cut off: cost ~ the smaller side.
+    queue, mark, label, heads, tails, parents = (search.queue, search.mark, search.label, search.heads,
+                                                 search.tails, search.parents)
     n = pos.shape[0]
-    stamp[0] += 1
-    s = stamp[0]
+    search.visit[0] += 1
+    s = search.visit[0]
     k_src = 0
-    # stamp[1:5] heads, stamp[5:9] tails, stamp[9:13] union-find parents (indexed, no views)
     for l in range(4):
-        stamp[_HEAD + l] = 0
-        stamp[_TAIL + l] = 0
-        stamp[_PARENT + l] = l
+        heads[l] = 0
+        tails[l] = 0
+        parents[l] = l
     for k in (1, 3, 5, 7):
         c = grid[x + _DX[k] + ox, y + _DY[k] + oy]
         if c > 0:
             queue[k_src * n] = c - 1
-            stamp[_TAIL + k_src] = 1
+            tails[k_src] = 1
             mark[c - 1] = s
             label[c - 1] = k_src
             k_src += 1
     groups = k_src
     while True:
         for l in range(k_src):
-            if stamp[_HEAD + l] == stamp[_TAIL + l]:
+            if heads[l] == tails[l]:
                 continue
-            j = queue[l * n + stamp[_HEAD + l]]
-            stamp[_HEAD + l] += 1
+            j = queue[l * n + heads[l]]
+            heads[l] += 1
             jx = pos[j, 0]
             jy = pos[j, 1]
             for k in (1, 3, 5, 7):
@@ -282,30 +313,30 @@ def splits_robot(grid, ox, oy, pos, i, queue, mark, label, stamp) -> bool:
                 if mark[c] != s:
                     mark[c] = s
                     label[c] = l
-                    queue[l * n + stamp[_TAIL + l]] = c
-                    stamp[_TAIL + l] += 1
+                    queue[l * n + tails[l]] = c
+                    tails[l] += 1
                 else:
                     a = l
-                    while stamp[_PARENT + a] != a:
-                        a = stamp[_PARENT + a]
+                    while parents[a] != a:
+                        a = parents[a]
                     b = label[c]
-                    while stamp[_PARENT + b] != b:
-                        b = stamp[_PARENT + b]
+                    while parents[b] != b:
+                        b = parents[b]
                     if a != b:
-                        stamp[_PARENT + b] = a
+                        parents[b] = a
                         groups -= 1
                         if groups == 1:
                             return False
         # a group whose searches have all run dry has closed its side without meeting the others
         for r in range(k_src):
-            if stamp[_PARENT + r] != r:
+            if parents[r] != r:
                 continue
             dry = True
             for l in range(k_src):
                 root = l
-                while stamp[_PARENT + root] != root:
-                    root = stamp[_PARENT + root]
-                if root == r and stamp[_HEAD + l] != stamp[_TAIL + l]:
+                while parents[root] != root:
+                    root = parents[root]
+                if root == r and heads[l] != tails[l]:
                     dry = False
             if dry:
                 return True
@@ -328,26 +359,26 @@ def _overhangs_at(grid, ox, oy, pos, i, d, mode) -> bool:
 
 
 @njit(cache=True)
-def legal_bits(grid, ox, oy, pos, i, support, rule, queue, mark, label, stamp) -> int:
+def legal_bits(grid, ox, oy, pos, i, support, rule, search, euler) -> int:
     """Every rule of docs/DESIGN.md §2: bit a set when module i may take action a (NOP always)."""
-    bits, search = local_legality(grid, ox, oy, pos, i, support, rule, stamp)
-    if search and splits_robot(grid, ox, oy, pos, i, queue, mark, label, stamp):
+    bits, must_search = local_legality(grid, ox, oy, pos, i, support, rule, euler)
+    if must_search and splits_robot(grid, ox, oy, pos, i, search):
         return 1
     return bits
 
 
 @njit(cache=True)
-def is_cut_vertex(grid, ox, oy, pos, i, queue, mark, label, stamp) -> bool:
+def is_cut_vertex(grid, ox, oy, pos, i, search, euler) -> bool:
     """True when the other modules would split into several 4-connected groups without module i."""
     _, module = ring(grid, ox, oy, pos[i, 0], pos[i, 1])
     if LOCALLY_CONNECTED[module]:
         return False
-    return stamp[EULER] == 4 or splits_robot(grid, ox, oy, pos, i, queue, mark, label, stamp)
+    return euler[0] == NO_HOLES or splits_robot(grid, ox, oy, pos, i, search)
 
 
 @njit(cache=True, inline="always")
-def move(grid, ox, oy, pos, i, a, stamp) -> None:
-    """Apply a move already known to be legal, keeping the Euler sum in stamp[EULER] current."""
+def move(grid, ox, oy, pos, i, a, euler) -> None:
+    """Apply a move already known to be legal, keeping the Euler sum ``euler[0]`` current."""
     x = pos[i, 0]
     y = pos[i, 1]
     tx = x + _DX[a]
@@ -358,13 +389,13 @@ def move(grid, ox, oy, pos, i, a, stamp) -> None:
     pos[i, 0] = tx
     pos[i, 1] = ty
     grid[tx + ox, ty + oy] = v
-    stamp[EULER] += _quads_around(grid, ox, oy, x, y, tx, ty) - before
+    euler[0] += _quads_around(grid, ox, oy, x, y, tx, ty) - before
 
 
 @njit(cache=True)
-def step(grid, ox, oy, pos, i, a, support, rule, queue, mark, label, stamp) -> bool:
+def step(grid, ox, oy, pos, i, a, support, rule, search, euler) -> bool:
     """Move module i by action a if every rule allows it (one call from Python); True if it moved."""
-    if a == 0 or not (legal_bits(grid, ox, oy, pos, i, support, rule, queue, mark, label, stamp) >> a) & 1:
+    if a == 0 or not (legal_bits(grid, ox, oy, pos, i, support, rule, search, euler) >> a) & 1:
         return False
-    move(grid, ox, oy, pos, i, a, stamp)
+    move(grid, ox, oy, pos, i, a, euler)
     return True

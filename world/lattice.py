@@ -65,10 +65,7 @@ class Lattice:
         self.n = len(cells)
         self._terrain = tuple(sorted(terrain_set))
         self._pos = np.array(cells, dtype=np.int64).reshape(-1, 2)
-        self._queue = np.zeros(4 * self.n, dtype=np.int64)
-        self._mark = np.zeros(self.n, dtype=np.int64)
-        self._label = np.zeros(self.n, dtype=np.int64)
-        self._stamp = np.zeros(K.WORK_SIZE, dtype=np.int64)
+        self._search = K.new_search(self.n)
         self._build_grid()
 
     def _build_grid(self) -> None:
@@ -84,7 +81,7 @@ class Lattice:
         for i, (x, y) in enumerate(self._pos):
             grid[x + self._ox, y + self._oy] = i + 1
         self._grid = grid
-        self._stamp[K.EULER] = K.euler_sum(grid, self._ox, self._oy, self._pos)
+        self._euler = K.new_euler(grid, self._ox, self._oy, self._pos)
 
     def _ensure_room(self, i: int) -> None:
         x = self._pos[i, 0] + self._ox
@@ -118,7 +115,7 @@ class Lattice:
     def legal_bits(self, i: int) -> int:
         """The legal mask as an int, bit a set when action a is legal (the wire form)."""
         return int(K.legal_bits(self._grid, self._ox, self._oy, self._pos, self._check_id(i), self._support,
-                                self._rule, self._queue, self._mark, self._label, self._stamp))
+                                self._rule, self._search, self._euler))
 
     def legal_mask(self, i: int) -> np.ndarray:
         """Boolean array of shape (9,): which actions module i may take now."""
@@ -137,7 +134,7 @@ class Lattice:
         if not 0 <= a < N_ACTIONS:
             raise ValueError(f"action {a} out of range 0..{N_ACTIONS - 1}")
         if not K.step(self._grid, self._ox, self._oy, self._pos, self._check_id(i), int(a), self._support,
-                      self._rule, self._queue, self._mark, self._label, self._stamp):
+                      self._rule, self._search, self._euler):
             return False
         self._ensure_room(int(i))
         return True
