@@ -16,7 +16,7 @@ from .config import RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update
 from .streams import module_rng
 
-__all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "warm_up"]
+__all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "episode_vector", "warm_up"]
 
 _ALL_LEGAL = np.ones(N_ACTIONS, dtype=np.bool_)
 
@@ -80,25 +80,31 @@ class ModuleLearner:
         self._rows.clear()
 
 
+def episode_vector(r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None) -> np.ndarray:
+    """What a module agrees on after an episode: its reward and, for agree-all, its counter tables on
+    every row (the layout of :mod:`.agreement_vector`)."""
+    n_rows = 0 if n_oa is None else n_oa.shape[0]
+    x = np.empty(vector_length(n_rows * N_ACTIONS, False))
+    if n_oa is None:
+        x[REWARD] = r
+    else:
+        pack(x, r, n_oa, e_oa, np.arange(n_rows), n_rows)
+    return x
+
+
 class AgreementState:
     """One module's agreed estimates through the synchronous rounds of one episode.
 
-    The vector (:mod:`.agreement_vector`) holds the reward and, for agree-all, the counter tables on
-    every row; columns mix independently, so it gives the in-process kernel's numbers entry for entry.
+    ``values`` is what is agreed on: after an episode the :func:`episode_vector` (laid out by
+    :mod:`.agreement_vector`), with the push-sum weight appended here; columns mix independently, so
+    it gives the in-process kernel's numbers entry for entry.
     """
 
-    def __init__(self, alg: int, r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None) -> None:
+    def __init__(self, alg: int, values: np.ndarray, with_tables: bool = False) -> None:
         self.alg = alg
-        self.agrees_on_tables = n_oa is not None
-        """Agree-all: the counter tables are agreed on beside the reward."""
-        n_rows = n_oa.shape[0] if self.agrees_on_tables else 0
-        self.x = np.empty(vector_length(n_rows * N_ACTIONS, alg == PUSH_SUM))
-        if self.agrees_on_tables:
-            pack(self.x, r, n_oa, e_oa, np.arange(n_rows), n_rows)
-        else:
-            self.x[REWARD] = r
-        if alg == PUSH_SUM:
-            self.x[WEIGHT] = 1.0
+        self.agrees_on_tables = with_tables
+        """Agree-all: ``values`` holds the counter tables beside the reward."""
+        self.x = np.concatenate([values, [1.0]]) if alg == PUSH_SUM else np.array(values, dtype=np.float64)
         self._w = np.empty(4)
 
     def step(self, k: int, deg: int, nbr_degs: np.ndarray, nbr_x: list[np.ndarray], pos: tuple[int, int],
@@ -144,8 +150,8 @@ class RobustPushSum(AgreementState):
     absorb(j):   (s, w) += sigma_j - rho_j;  rho_j = sigma_j   (only if newer than the last seen)
     """
 
-    def __init__(self, r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None, deg: int) -> None:
-        super().__init__(PUSH_SUM, r, n_oa, e_oa)
+    def __init__(self, values: np.ndarray, deg: int, with_tables: bool = False) -> None:
+        super().__init__(PUSH_SUM, values, with_tables)
         self.deg = deg
         self.sigma = np.zeros_like(self.x)
         self._rho: dict[int, tuple[int, np.ndarray]] = {}
@@ -177,7 +183,8 @@ def warm_up(cfg: RunConfig) -> None:
     learner.update(0.0)
     agree_all = cfg.learner == "agree-all"
     alg = PUSH_SUM if cfg.agreement == "exact" else ALGORITHMS[cfg.agreement]
-    state = AgreementState(alg, 0.0, learner.n_oa if agree_all else None, learner.e_oa if agree_all else None)
+    tables = (learner.n_oa, learner.e_oa) if agree_all else (None, None)
+    state = AgreementState(alg, episode_vector(0.0, *tables), agree_all)
     state.step(0, 1, np.array([1]), [state.x.copy()], (0, 0), np.array([[1, 0]]))
     state.agreed_update(learner, 0.0, 1, cfg.n_obs)
     table_blocks(state.x, 0)  # as the wire form takes its views

@@ -13,7 +13,7 @@ from world.actions import bits_mask
 
 from ..agreement import algorithm_code
 from ..config import RunConfig
-from ..learner import AgreementState, ModuleLearner, RobustPushSum
+from ..learner import AgreementState, ModuleLearner, RobustPushSum, episode_vector
 from ..transport.codec import Reject
 from .inbox import AgreementInbox, table_size, vector_to_body
 
@@ -36,9 +36,10 @@ class Agreement:
         self.robust = cfg.mode == "async" and self.push_sum
         """Asynchronous push-sum runs on running sums, so lost or late mass is not lost for good."""
         n_oa, e_oa = (learner.n_oa, learner.e_oa) if self.size else (None, None)
+        values = episode_vector(float(body["r"]), n_oa, e_oa)
         self.nbrs = [int(j) for j in body["nbrs"]]
-        self.state = RobustPushSum(float(body["r"]), n_oa, e_oa, len(self.nbrs)) if self.robust \
-            else AgreementState(algorithm_code(cfg.agreement), float(body["r"]), n_oa, e_oa)
+        self.state = RobustPushSum(values, len(self.nbrs), bool(self.size)) if self.robust \
+            else AgreementState(algorithm_code(cfg.agreement), values, bool(self.size))
         self.degs = np.asarray(body["degs"], dtype=np.int64)
         self.pos = (int(body["pos"][0]), int(body["pos"][1]))
         self.npos = np.asarray(body["npos"], dtype=np.int64).reshape(-1, 2)
