@@ -18,6 +18,7 @@ import time
 import uuid
 from pathlib import Path
 
+import jsonschema
 import msgpack
 import numpy as np
 import pytest
@@ -26,6 +27,8 @@ from mcap.reader import make_reader
 from srmr_actors.config import RunConfig
 from srmr_actors.launcher import run_actors
 from srmr_actors.options import ActorOptions
+from srmr_actors.trace import DecoderFactory
+from srmr_actors.trace.export import export_json
 from srmr_actors.trace.info import trace_info
 from srmr_actors.trace.reader import Trace, read_trace, recording_summary
 from srmr_actors.trace.render import convergence, episode_frames
@@ -71,8 +74,8 @@ def test_trace_of_a_three_process_run_decodes_and_matches_the_run_counters_witho
         reader = make_reader(f)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            assert schema is None and channel.message_encoding == "msgpack"
             kind = _kind(channel.topic)
+            assert schema.name == f"srmr.{kind}" and channel.message_encoding == "msgpack"
             m = decode(message.data, SCHEMAS[kind], run=opts.run, senders=range(WORLD, CFG.n_modules),
                        limits={"n_modules": CFG.n_modules})
             assert (message.publish_time, message.sequence) == (m.stamp, m.seq)
@@ -94,6 +97,36 @@ def test_trace_of_a_three_process_run_decodes_and_matches_the_run_counters_witho
     assert summary["keys"] == counts
     assert summary["missing"] == 0 and summary["dropped_by_recorder"] == 0 and summary["undecodable"] == 0
     assert trace_info(read_trace(path))["missing"] == 0
+
+
+def test_the_standard_mcap_reader_decodes_every_message_of_a_fresh_trace_and_the_json_export_validates(
+        traced, tmp_path):
+    opts, _, path, _ = traced
+    total = len(read_trace(path).messages)
+    with path.open("rb") as f:
+        decoded = [(schema, channel, message, doc) for schema, channel, message, doc
+                   in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=False)]
+    assert len(decoded) == total
+    for schema, channel, message, doc in decoded:
+        wire = decode(message.data, SCHEMAS[_kind(channel.topic)], run=opts.run, senders=range(WORLD, CFG.n_modules),
+                      limits={"n_modules": CFG.n_modules})
+        assert doc == {"v": 1, **{k: getattr(wire, k) for k in ("run", "ep", "t", "src", "seq", "stamp")},
+                       **{k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in wire.body.items()}}
+        jsonschema.validate(doc, json.loads(schema.data))
+    out = tmp_path / "run.json.mcap"
+    frames = CFG.episodes * (CFG.steps + 1)
+    assert export_json(path, out, lattice=True) == {"written": total, "skipped": 0, "lattice": frames}
+    seen = images = 0
+    with out.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            assert channel.message_encoding == "json"
+            if channel.topic == "/srmr/lattice":
+                images += schema.name == "foxglove.CompressedImage"
+            else:
+                assert schema.name == f"srmr.{_kind(channel.topic)}"
+                seen += 1
+            jsonschema.validate(json.loads(message.data), json.loads(schema.data))
+    assert (seen, images) == (total, frames)
 
 
 def test_verify_is_identical_on_the_clean_trace(traced):
@@ -157,9 +190,12 @@ def test_render_rebuilds_the_lattice_and_the_agreement_from_the_trace_alone(trac
     conv = convergence(trace, 3)
     assert list(conv.rounds) == [0, 1, 2] and list(conv.modules) == [CFG.n_modules] * 3
     assert conv.spread[-1] <= conv.spread[0] and conv.rms_error[-1] <= conv.rms_error[0]
-    anim, png = render(traced[2], episode=3, out=tmp_path / "ep3.gif")
+    anim, png = render(traced[2], episode=4, out=tmp_path / "ep4.gif")  # counted from 1, as metrics.csv: ep 3
     assert anim.read_bytes()[:6] == b"GIF89a" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="holds episodes 1..4"):
+        render(traced[2], episode=0)
     page, _ = render(traced[2], out=tmp_path / "last.html")
+    assert page.name == "last.html" and "episode 4, t = 0" in page.read_text()
     assert "srmr-data" in page.read_text() and "data:image/png;base64," in page.read_text()
 
 
@@ -236,6 +272,16 @@ def test_ctrl_c_during_a_traced_run_leaves_a_complete_readable_trace(tmp_path):
     assert trace.recording["messages"] == len(trace.messages) > 0
     assert trace.recording["missing"] == 0
     assert trace.config.shape == "4x3"
+    # the run stopped inside an episode: verify compares the complete ones only, and says so
+    for actor in ("world", "m/0", "m/11"):
+        verdict = verify(trace, actor)
+        assert verdict.identical, str(verdict)
+        assert verdict.compared > 0
+        assert any("skipped 1 incomplete episode" in note for note in verdict.notes), verdict.notes
+    p = subprocess.run([*SRMR, "replay", str(path), "--verify"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60, check=False)
+    assert p.returncode == 0 and "world: identical" in p.stdout and "skipped 1 incomplete" in p.stdout, \
+        p.stdout + p.stderr
 
 
 async def _publish_then_interrupt(endpoint: str, run: str, proc: subprocess.Popen) -> None:

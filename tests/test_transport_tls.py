@@ -85,8 +85,8 @@ def test_grants_confine_each_role_to_its_keys():
     assert puts == ["srmr/r1/m/3/act", "srmr/r1/m/3/agree", "srmr/r1/m/3/stats",
                     "srmr/r1/m/4/act", "srmr/r1/m/4/agree", "srmr/r1/m/4/stats"]
     assert tokens == ["srmr/r1/alive/m/3", "srmr/r1/alive/m/4"]
-    assert role_grants(Role("world"), "r1") == (["srmr/r1/world/ctl", "srmr/r1/m/*/obs", "srmr/r1/m/*/reward"],
-                                                ["srmr/r1/alive/world"])
+    assert role_grants(Role("world"), "r1") == (["srmr/r1/world/ctl", "srmr/r1/m/*/obs", "srmr/r1/m/*/reward",
+                                                 "srmr/r1/@view/frame"], ["srmr/r1/alive/world"])
     assert role_grants(Role("recorder"), "r1") == ([], [])
 
 
