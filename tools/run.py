@@ -35,7 +35,7 @@ def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = Fa
         trace: str | Path | None = None, force: bool = False, view: bool = False, view_port: int = 0):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
-    ``trace``: also record every message to this MCAP file (DESIGN §6) and report its gaps.
+    ``trace``: also record every message to this MCAP file (docs/DESIGN.md §6) and report its gaps.
     ``out`` is refused if it holds another run, unless ``force`` empties it. ``view``: serve the
     live view beside the run (on ``view_port``, 0: a free one) and print its address.
     """

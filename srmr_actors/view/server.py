@@ -118,7 +118,7 @@ def _trace_views(path: Path) -> tuple[dict[str, Any], Callable[[int], dict[str, 
         agree: dict[str, Any] = {"episode": e, "rounds": [], "disagreement": []}
         with contextlib.suppress(ValueError):  # the local learner does not agree
             conv = convergence(trace, e - 1)
-            agree = {"episode": e, "rounds": conv.rounds.tolist(), "disagreement": conv.spread.tolist()}
+            agree = {"episode": e, "rounds": conv.round.tolist(), "disagreement": conv.disagreement.tolist()}
         return {"episode": e, "frames": [f.tolist() for f in frames], "agreement": agree}
 
     return summary, episode
