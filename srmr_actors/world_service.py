@@ -234,8 +234,9 @@ async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
     """Join the run (listening on opts.endpoint, or through opts.router), wait for every module, play
     cfg.episodes episodes, then stop them."""
     async with Bus(session_config(opts, "world")) as bus:
+        world = WorldService(cfg, opts, bus, agree_values)
+        # the token after the subscribers: through a router, whoever sees it knows them (in order)
         with bus.token(keys.alive_world(opts.run)):
-            world = WorldService(cfg, opts, bus, agree_values)
             tasks = [asyncio.create_task(c) for c in (world.serve_acts(), world.serve_stats(), world.watch_modules())]
             reason = "finished"
             try:

@@ -84,18 +84,27 @@ class Lab:
 
     def close(self) -> None:
         """Stop every process (SIGTERM, then SIGKILL after a bound) and delete every namespace."""
-        for proc in self.procs:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs:
-            try:
-                proc.wait(_STOP_S)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(_STOP_S)
-        for ns in reversed(self._namespaces):
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
-        self._namespaces.clear()
+        try:
+            for proc in self.procs:
+                _signal_group(proc, signal.SIGTERM)
+            for proc in self.procs:
+                try:
+                    proc.wait(_STOP_S)
+                except subprocess.TimeoutExpired:
+                    _signal_group(proc, signal.SIGKILL)
+                    proc.wait(_STOP_S)
+        finally:
+            for ns in reversed(self._namespaces):
+                subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+            self._namespaces.clear()
+
+
+def _signal_group(proc: subprocess.Popen, sig: int) -> None:
+    """Signal the process and its children (its own session), unless they are gone already."""
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        pass
 
 
 def lab_or_skip() -> Lab:

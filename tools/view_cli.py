@@ -7,12 +7,18 @@ import asyncio
 import json
 from pathlib import Path
 
+from srmr_actors.options import ActorOptions
+
+from .flags import add_actor_flags
+
 __all__ = ["register", "source_of", "view", "view_process"]
 
 
-def source_of(target: str | None, endpoint: str | None, run: str | None, timeout: float = 10.0):
+def source_of(target: str | None, endpoint: str | None, run: str | None, timeout: float = 10.0,
+              network: ActorOptions = ActorOptions()):
     """What to show: a trace file, a results directory's run (its config.json names the run id and
-    endpoint), or ``--endpoint`` with ``--run-id`` (found through the world's token when omitted)."""
+    endpoint), or ``--endpoint`` with ``--run-id`` (found through the world's token when omitted).
+    ``network``: the run's router, certificates and Zenoh config file (docs/DEPLOY.md)."""
     from srmr_actors.view.server import LiveSource, TraceSource, find_run
 
     if target is not None:
@@ -31,8 +37,8 @@ def source_of(target: str | None, endpoint: str | None, run: str | None, timeout
     if endpoint is None:
         raise ValueError("say what to show: a TRACE.mcap, a results DIR of a running srmr run, or --endpoint")
     if run is None:
-        run = asyncio.run(find_run(endpoint, timeout))
-    return LiveSource(endpoint, run)
+        run = asyncio.run(find_run(endpoint, timeout, network))
+    return LiveSource(endpoint, run, network)
 
 
 def view(source, port: int = 0) -> None:
@@ -52,7 +58,7 @@ def view(source, port: int = 0) -> None:
         raise RuntimeError(f"cannot serve on 127.0.0.1:{port}: {exc.strerror or exc}") from None
 
 
-def view_process(endpoint: str, run: str, port: int, ready) -> None:
+def view_process(opts_json: str, port: int, ready) -> None:
     """A process beside ``srmr run --view``: serves the run's live view, sends its address to ``ready``."""
     import signal
 
@@ -61,7 +67,8 @@ def view_process(endpoint: str, run: str, port: int, ready) -> None:
     async def main() -> None:
         stop = asyncio.Event()
         asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
-        await serve(LiveSource(endpoint, run), port=port, on_ready=ready.send, stop=stop)
+        opts = ActorOptions(**json.loads(opts_json))
+        await serve(LiveSource(opts.endpoint, opts.run, opts), port=port, on_ready=ready.send, stop=stop)
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to srmr run, which stops this process
     try:
@@ -71,7 +78,8 @@ def view_process(endpoint: str, run: str, port: int, ready) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    view(source_of(args.target, args.endpoint, args.run, args.timeout), args.port)
+    network = ActorOptions(router=args.router or "", tls=args.tls or "", zenoh_config=args.zenoh_config or "")
+    view(source_of(args.target, args.endpoint, args.run, args.timeout, network), args.port)
     return 0
 
 
@@ -83,6 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--endpoint", metavar="tcp/IP:PORT", help="the running world's endpoint")
     p.add_argument("--run", "--run-id", dest="run", metavar="ID",
                    help="the run id (default: the run whose world answers at --endpoint)")
+    add_actor_flags(p, ("router", "tls", "zenoh_config"))
     p.add_argument("--port", type=int, default=0, help="the page's port on 127.0.0.1 (default: a free one)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the world when looking up the run id (default: 10)")

@@ -5,12 +5,14 @@ certificate of the link it came in on. So every process of a run carries the sam
 role, and a module process holding a valid certificate still cannot make anyone accept its puts on
 another module's keys or on the world's. What each role may put or declare a token on:
 
-- ``world``: ``world/ctl``, every module's ``obs`` and ``reward``; token ``alive/world``;
+- ``world``: ``world/ctl``, every module's ``obs`` and ``reward``, the live view's frames; token
+  ``alive/world``;
 - ``modules-…``: its own modules' ``act``, ``agree`` and ``stats``; tokens ``alive/m/<id>``;
 - ``replay``: every key of the run (it re-publishes a recorded run);
 - ``router``: everything, since all it delivers comes from others; it applies the same rules
   on its own ingress, so in a star the check happens at the router;
-- ``recorder`` (and anything else with a run certificate): nothing; it may only subscribe.
+- ``recorder`` (also the live view's; and anything else with a run certificate): nothing; it may
+  only subscribe.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ __all__ = ["access_control", "role_grants"]
 _SUBSCRIBE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 _ALL = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
         "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
-_WORLD_PUTS = ("world/ctl", "m/*/obs", "m/*/reward")
+_WORLD_PUTS = ("world/ctl", "m/*/obs", "m/*/reward", "@view/frame")
 _MODULE_PUTS = tuple(kind for kind in MODULE_KINDS if kind not in ("obs", "reward"))
 
 
@@ -45,7 +47,7 @@ def access_control(certs: RunCerts, run: str) -> dict:
     rules: list[dict] = [
         {"id": "egress", "messages": _ALL, "flows": ["egress"], "permission": "allow", "key_exprs": ["**"]},
         {"id": "subscribe", "messages": _SUBSCRIBE, "flows": ["ingress"], "permission": "allow",
-         "key_exprs": [f"srmr/{run}/**"]},
+         "key_exprs": [f"srmr/{run}/**", f"srmr/{run}/@view/frame"]},  # '**' matches no '@' chunk
     ]
     subjects: list[dict] = [{"id": "run"}]
     policies: list[dict] = [{"rules": ["egress", "subscribe"], "subjects": ["run"]}]

@@ -20,11 +20,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import zenoh
 from aiohttp import web
 
+from srmr_actors.network import session_config
+from srmr_actors.options import ActorOptions
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
-from srmr_actors.transport.config import zenoh_config
 from world.render import PALETTE
 
 from .state import ViewState
@@ -42,6 +44,11 @@ class LiveSource:
 
     endpoint: str
     run: str
+    network: ActorOptions = ActorOptions()
+    """The run's router, certificates (the view shows the recorder's) and Zenoh config file."""
+
+    def session(self) -> zenoh.Config:
+        return session_config(self.network.replace(run=self.run, endpoint=self.endpoint), "recorder")
 
 
 @dataclass(frozen=True)
@@ -51,9 +58,11 @@ class TraceSource:
     path: Path
 
 
-async def find_run(endpoint: str, timeout: float) -> str:
+async def find_run(endpoint: str, timeout: float, network: ActorOptions = ActorOptions()) -> str:
     """The run id of the world service reachable at ``endpoint`` (through its liveliness token)."""
-    async with Bus(zenoh_config(connect=[endpoint])) as bus:
+    if network.tls:
+        raise ValueError("with --tls give the run id (--run-id): the run's access control names it")
+    async with Bus(session_config(network.replace(endpoint=endpoint), "recorder")) as bus:
         watch = bus.watch_liveliness("srmr/*/alive/world")
         try:
             while True:
@@ -76,7 +85,7 @@ async def _follow(source: LiveSource, state: ViewState) -> None:
             apply(rec.payload)
 
     try:
-        async with Bus(zenoh_config(connect=[source.endpoint])) as bus:
+        async with Bus(source.session()) as bus:
             feeds = [(bus.subscribe(keys.view_frames(run), maxsize=256), state.frame),
                      (bus.subscribe(keys.world_ctl(run)), state.control),
                      (bus.subscribe(keys.module_wildcard(run, "agree")), state.agreement)]
