@@ -11,7 +11,6 @@ are packed does not change the numbers of the others.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from world.actions import N_ACTIONS
