@@ -104,7 +104,7 @@ async def test_a_trace_is_served_one_episode_at_a_time_on_loopback_only():
         def get(path: str, host: str | None = None):
             request = urllib.request.Request(url + path, headers={"Host": host} if host else {})
             try:
-                with urllib.request.urlopen(request, timeout=10) as r:
+                with urllib.request.urlopen(request, timeout=90) as r:  # the first episode loads the compiled kernels
                     return r.status, r.read()
             except urllib.error.HTTPError as exc:
                 return exc.code, exc.read()
