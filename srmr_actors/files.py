@@ -1,4 +1,4 @@
-"""Files that must never be seen half-written: results, checkpoints, policies (DESIGN §9)."""
+"""Files that must never be seen half-written: results, checkpoints, policies (docs/DESIGN.md §9)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_atomic", "write_json", "write_csv", "check_writable"]
+__all__ = ["write_atomic", "write_json", "write_csv", "append_csv", "read_csv_rows", "check_writable"]
 
 MIN_FREE_BYTES = 64 << 20
 """Free space a results directory needs before a run starts (policies and checkpoints are a few MiB)."""
@@ -53,15 +53,45 @@ def write_json(path: str | Path, obj: object) -> Path:
     return write_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def write_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray]) -> Path:
-    """One row per index of equally long columns."""
+def _csv_text(columns: Mapping[str, Sequence | np.ndarray], start: int = 0, header: bool = True) -> str:
     names = list(columns)
     lengths = {len(v) for v in columns.values()}
     if len(lengths) != 1:
         raise ValueError(f"csv columns differ in length: { {k: len(v) for k, v in columns.items()} }")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(names)
-    for row in zip(*(columns[k] for k in names)):
+    if header:
+        w.writerow(names)
+    for row in list(zip(*(columns[k] for k in names)))[start:]:
         w.writerow([f"{v:.6g}" if isinstance(v, (float, np.floating)) else v for v in row])
-    return write_atomic(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray]) -> Path:
+    """One row per index of equally long columns."""
+    return write_atomic(path, _csv_text(columns))
+
+
+def append_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray], written: int) -> int:
+    """Add rows ``written:`` of ``columns`` to the CSV at ``path`` (the whole file, atomically, when
+    ``written`` is 0), so a frequent checkpoint costs its new rows, not the whole history; flushed to
+    disk. Returns the rows the file now holds. A crash mid-append can leave a partial last line,
+    which readers of a checkpointed run ignore (``read_csv_rows``)."""
+    rows = len(next(iter(columns.values()))) if columns else 0
+    if written == 0:
+        write_csv(path, columns)
+        return rows
+    with open(path, "a") as f:
+        f.write(_csv_text(columns, written, header=False))
+        f.flush()
+        os.fsync(f.fileno())
+    return rows
+
+
+def read_csv_rows(path: str | Path, limit: int | None = None) -> list[dict[str, str]]:
+    """The complete rows of a CSV (a partial last line left by a crash is dropped), at most ``limit``."""
+    text = Path(path).read_text()
+    if not text.endswith("\n"):
+        text = text[:text.rfind("\n") + 1]
+    rows = list(csv.DictReader(io.StringIO(text)))
+    return rows if limit is None else rows[:limit]

@@ -1,4 +1,4 @@
-"""``srmr run``: the world service and P module processes over real Zenoh sockets (DESIGN §5).
+"""``srmr run``: the world service and P module processes over real Zenoh sockets (docs/DESIGN.md §5).
 
 Processes are started with ``spawn``. The launcher watches the world's control key for progress,
 stops everything on Ctrl-C (each child saves what it has), merges the module policies and writes
@@ -26,7 +26,7 @@ import numpy as np
 from .config import RunConfig
 from .options import ActorOptions
 
-__all__ = ["ActorRun", "RunFailed", "run_actors", "check_before_launch", "serve_world_files", "host_modules_files", "split_ids", "world_process", "modules_process", "merge_parts",
+__all__ = ["ActorRun", "RunFailed", "run_actors", "collect", "check_before_launch", "serve_world_files", "host_modules_files", "split_ids", "world_process", "modules_process", "merge_parts",
            "agreement_history", "learn_over_zenoh"]
 
 log = logging.getLogger("srmr.launcher")
@@ -82,13 +82,12 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
                       secret: str | None = None, resume=None) -> str:
     """Run the world service, writing metrics.csv and world.json as it goes (and when stopped);
     returns why it stopped, or raises RunFailed (endpoint taken, timeouts, results not writable)."""
-    from .files import write_csv, write_json
+    from .files import append_csv, write_json
     from .resume import save_world_checkpoint
-    from .transport.auth import Security
     from .transport.config import listen_refusal
     from .world_service import serve_world
 
-    refusal = listen_refusal(opts.endpoint)
+    refusal = None if opts.router else listen_refusal(opts.listen or opts.endpoint, tls=bool(opts.tls))
     if refusal:
         raise RunFailed(f"world: {refusal}")
     out_dir = Path(out)
@@ -96,17 +95,18 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
 
     def checkpoint(world) -> None:
         recs = world.records
-        write_csv(out_dir / "metrics.csv", {
+        written = state.get("written", 0) if state.get("written", 0) <= len(recs) else 0
+        state["written"] = append_csv(out_dir / "metrics.csv", {
             "episode": [r.episode for r in recs], "reward": [r.reward for r in recs],
             "agreed_reward": [r.agreed_reward for r in recs], "wall_s": [r.wall_s for r in recs],
             "play_s": [r.play_s for r in recs], "agree_s": [r.agree_s for r in recs],
             "module_messages": [r.module_msgs for r in recs], "agree_messages": [r.agree_msgs for r in recs],
             "missed_turns": [r.missed for r in recs], "alive": [r.alive for r in recs],
-        })
+        }, written)
         write_json(out_dir / "world.json", {
             "episodes_done": len(recs), "stop_reason": world.stop_reason, "rejects": world.rejects.as_dict(),
             "module_rejects": sum(world.module_rejects.values()), "messages_sent": world.messages_sent,
-            "alive_at_end": sorted(world.s.alive), "modules": world.n, "deaths": world.deaths,
+            "alive_at_end": sorted(world.alive), "modules": world.n, "deaths": world.deaths,
             "run": opts.run, "endpoint": opts.endpoint,
         })
 
@@ -122,8 +122,7 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
         world = None
         try:
             values = None if agree_values is None else np.array(agree_values, dtype=np.float64)
-            security = Security(secret, "world", opts.run) if secret else None
-            world = await serve_world(cfg, opts, on_episode, values, security, resume)
+            world = await serve_world(cfg, opts, on_episode, values, secret, resume)
             return world.stop_reason
         finally:
             world = world or state.get("world")
@@ -156,14 +155,12 @@ def host_modules_files(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
                        secret: str | None = None, resume: tuple[Path, int] | None = None) -> str:
     """Host module actors ``ids`` until the world stops; returns the world's reason or raises RunFailed."""
     from .module_actor import JoinRefused, host_modules
-    from .transport.auth import Security
 
     name = f"modules {ids[0]}-{ids[-1]}" if len(ids) > 1 else f"module {ids[0]}"
 
     async def main() -> str:
         _stop_on_sigterm(asyncio.get_running_loop(), asyncio.current_task())
-        security = Security(secret, "modules", opts.run) if secret else None
-        return await host_modules(cfg, opts, ids, Path(out), security, resume)
+        return await host_modules(cfg, opts, ids, Path(out), secret, resume)
 
     try:
         return asyncio.run(main())
@@ -224,15 +221,13 @@ class ActorRun:
 
 async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], None], stop: asyncio.Event,
                           secret: str | None) -> None:
+    from .network import session_config
     from .transport import keys
-    from .transport.auth import Security
     from .transport.bus import Bus
     from .transport.codec import WORLD, Reject, decode
-    from .transport.config import zenoh_config
     from .transport.messages import CTL
 
-    security = Security(secret, "observer", opts.run) if secret else None
-    async with Bus(zenoh_config(connect=[opts.endpoint], security=security)) as bus:
+    async with Bus(session_config(opts, "recorder", secret=secret)) as bus:
         inbox = bus.subscribe(keys.world_ctl(opts.run))
         while not stop.is_set():
             try:
@@ -250,7 +245,8 @@ def check_before_launch(opts: ActorOptions, out: Path) -> None:
     from .files import check_writable
     from .transport.config import listen_refusal
 
-    refusal = listen_refusal(opts.endpoint)  # ValueError for tls/..., localhost, port 174813
+    # ValueError for tls/... (without --tls), localhost, port 174813; through a router the world listens nowhere
+    refusal = None if opts.router else listen_refusal(opts.listen or opts.endpoint, tls=bool(opts.tls))
     if refusal:
         raise RunFailed(refusal)
     check_writable(out)
@@ -262,7 +258,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
                agree_values: np.ndarray | None = None,
                trace: str | Path | None = None,
                secure: bool = True,
-               resume=None) -> ActorRun:
+               resume=None,
+               secret: str | None = None) -> ActorRun:
     """Start the world and the module processes, wait for the end, merge results into ``out``.
 
     ``resume``: a :class:`resume.ResumePoint` of a run in ``out`` to continue from.
@@ -287,7 +284,10 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     for stale in [*out.glob("*.error"), *out.glob("*.log"),
                   *((out / "parts").glob("*.npz") if (out / "parts").exists() else ())]:
         stale.unlink()
-    secret = new_secret() if secure else None
+    if secure and secret is None and not opts.tls:  # TLS runs authenticate by certificate
+        secret = new_secret()
+    if not secure:
+        secret = None
     if agree_values is not None and not opts.value_bound:  # receivers bound agreed values by the largest
         opts = opts.replace(value_bound=float(np.abs(agree_values).max()) or 1.0)
     ctx = mp.get_context("spawn")
@@ -309,13 +309,13 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
             for ids in blocks]
     t0 = time.perf_counter()
     world.start()
-    # -- trace (DESIGN §6): the recorder reaches the world, then the modules bootstrap through it --
+    # -- trace (docs/DESIGN.md §6): the recorder reaches the world, then the modules bootstrap through it --
     recorder = None
     if trace is not None:
         from .trace.recorder import RecorderProcess
 
         try:
-            recorder = RecorderProcess(ctx, trace, opts.run, opts.endpoint, trace_listen,
+            recorder = RecorderProcess(ctx, trace, opts, trace_listen,
                                        {"config": cfg_json, "options": opts_json}, opts.startup_timeout, secret)
         except BaseException:
             world.kill()
@@ -345,7 +345,9 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
         if recorder is not None:  # --trace: after everyone else, so it has the world's stop too
             recorder.stop()
     seconds = time.perf_counter() - t0
-    result = _collect(cfg, out, seconds, killed, world, dict(zip([b[0] for b in blocks], mods)), blocks)
+    world_info = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
+    failure = _failure(out, world, dict(zip([b[0] for b in blocks], mods)), blocks, world_info)
+    result = collect(cfg, out, seconds, killed, failure)
     if interrupted:
         raise KeyboardInterrupt
     return result
@@ -403,14 +405,14 @@ def _failure(out: Path, world, mods: dict[int, object], blocks: list[list[int]],
     return ""
 
 
-def _collect(cfg: RunConfig, out: Path, seconds: float, extra: dict, world_proc, mods: dict,
-             blocks: list[list[int]]) -> ActorRun:
-    """Merge what the parts wrote into the results directory, whatever ended the run."""
-    from .files import write_json
+def collect(cfg: RunConfig, out: Path, seconds: float | None = None, extra: dict | None = None,
+            failure: str = "") -> ActorRun:
+    """Merge out/parts/ into out/policy.npz and the modules' counts into world.json, whatever ended
+    the run; ``seconds`` defaults to the sum of the episodes' wall times."""
+    from .files import read_csv_rows, write_json
     from .policy import save_policy
 
     world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
-    failure = _failure(out, world_proc, mods, blocks, world)
     theta = None
     if (out / "parts").exists() and any((out / "parts").glob("modules-*.npz")):
         try:
@@ -425,11 +427,13 @@ def _collect(cfg: RunConfig, out: Path, seconds: float, extra: dict, world_proc,
             stale = {i: ep for i, ep in episodes.items() if ep < done}
             if stale:
                 world["stale_policies"] = {str(i): ep for i, ep in sorted(stale.items())}
-    world.update(extra)
+    world.update(extra or {})
     if world:
         write_json(out / "world.json", world)
-    rewards = np.loadtxt(out / "metrics.csv", delimiter=",", skiprows=1, usecols=1, ndmin=1) \
-        if (out / "metrics.csv").exists() else np.array([])
+    rows = read_csv_rows(out / "metrics.csv") if (out / "metrics.csv").exists() else []
+    rewards = np.array([float(r["reward"]) for r in rows])
+    if seconds is None:
+        seconds = float(sum(float(r["wall_s"]) for r in rows))
     files = tuple(name for name in ("config.json", "metrics.csv", "policy.npz", "world.json")
                   if (out / name).exists())
     return ActorRun(out, theta, rewards, world.get("stop_reason", ""), world, seconds, failure, files)
@@ -441,10 +445,10 @@ def agreement_history(out: str | Path) -> np.ndarray:
     return np.vstack(rows) if rows else np.zeros((0, 4))
 
 
-def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", procs: int = 2,
+def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss: float = 0.0, procs: int = 2,
                      progress: Callable[[int], None] | None = None) -> ActorRun:
     """One learning run of the actor engine on a fresh port and run id (experiments use it like train)."""
-    opts = ActorOptions.private(procs=procs, delay=delay)
+    opts = ActorOptions.private(procs=procs, delay=delay, loss=loss)
     result = run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None)
     if result.failure:
         raise RunFailed(f"actor run in {out}: {result.failure}")

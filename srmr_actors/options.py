@@ -1,4 +1,4 @@
-"""How an actor run is wired and timed: what the network adds to a RunConfig (DESIGN §5, §9)."""
+"""How an actor run is wired and timed: what the network adds to a RunConfig (docs/DESIGN.md §5, §9)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 
 from .config import RunConfig
+from .transport.config import check_endpoints
 from .transport.keys import check_run
 from .transport.messages import WireBounds
 from .transport.shim import parse_delay
@@ -25,7 +26,15 @@ class ActorOptions:
     launched runs take a fresh one, see :meth:`private`)."""
     endpoint: str = "tcp/127.0.0.1:7447"
     """Where the world service listens; module processes connect to it (default of hand-started
-    processes; launched runs take a free port)."""
+    processes; launched runs take a free port; ``srmr router``: where it listens)."""
+    listen: str = ""
+    """Where this process listens for the others (module processes: loopback, any port, if empty)."""
+    router: str = ""
+    """A router's endpoint: every process connects there only (a star) instead of meshing directly."""
+    tls: str = ""
+    """Directory of the run's certificates (srmr certs): TLS with mutual authentication and access control."""
+    zenoh_config: str = ""
+    """The user's own Zenoh config file (JSON5), laid under ours."""
     procs: int = 2
     """Module processes (module actors are spread over them as asyncio tasks)."""
     turn_deadline: float = 2.0
@@ -46,14 +55,21 @@ class ActorOptions:
     """Draw delays and losses per (sender, receiver key) link instead of globally."""
     on_death: str = "continue"
     """When a module dies: continue (its turns become NOP) or stop the run with a message."""
-    checkpoint_every: int = 50
-    """Episodes between metric checkpoints written by the world service."""
+    checkpoint_every: int = 10
+    """Episodes between checkpoints (metrics, policies, the state a resume needs); each costs the
+    new metrics rows and a few hundred KB of policies (docs/DESIGN.md §9)."""
     value_bound: float = 0.0
     """Largest |value| a reward or agreed value may have on the wire; 0: T, what a module can move in
     an episode (srmr agree sets the largest initial value)."""
 
     def __post_init__(self) -> None:
         check_run(self.run)
+        for name in ("endpoint", "listen", "router"):
+            if getattr(self, name):
+                check_endpoints(name, [getattr(self, name)], tls=bool(self.tls))
+        if self.router and self.listen:
+            raise ValueError(f"listen {self.listen}: with a router every process connects to it and listens "
+                             "nowhere; drop --listen or --router")
         parse_delay(self.delay)
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"loss {self.loss}: a probability in [0, 1)")

@@ -1,4 +1,4 @@
-"""Policies on disk: ``.npz`` with theta (shared or per module) and the run's config (DESIGN §3)."""
+"""Policies on disk: ``.npz`` with theta (shared or per module) and the run's config (docs/DESIGN.md §3)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+
+from world.actions import N_ACTIONS
 
 from .config import RunConfig
 from .files import write_atomic
@@ -38,8 +40,8 @@ def load_policy(path: str | Path) -> tuple[np.ndarray, RunConfig]:
     except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         # an empty, truncated or CRC-damaged archive, or a config with a wrongly typed value
         raise ValueError(f"{path}: not an srmr policy file ({type(exc).__name__}: {exc})") from None
-    if theta.ndim != 3 or theta.shape[1:] != (cfg.n_obs, 9):
-        raise ValueError(f"{path}: theta has shape {theta.shape}, expected (G, {cfg.n_obs}, 9)")
+    if theta.ndim != 3 or theta.shape[1:] != (cfg.n_obs, N_ACTIONS):
+        raise ValueError(f"{path}: theta has shape {theta.shape}, expected (G, {cfg.n_obs}, {N_ACTIONS})")
     if not np.isfinite(theta).all():
         raise ValueError(f"{path}: theta holds {int((~np.isfinite(theta)).sum())} NaN or infinite values")
     return theta, cfg

@@ -1,7 +1,8 @@
 """Checkpoints of an actor run and resuming from them (DESIGN §5, §9).
 
 Every ``checkpoint_every`` episodes each part saves what decides the rest of the run: the world
-its random stream (turn order), episode counter and per-episode records; each module process,
+its random stream (turn order) and episode counter (its per-episode records are metrics.csv, which
+it appends to just before); each module process,
 once all of its modules have finished the episode, every module's θ, random stream and decision
 count and the process's shim stream. Agreement starts afresh each episode, so nothing of it is
 carried. A part keeps its last two checkpoints (``.../<part>-E.*``), so a run killed while some
@@ -17,12 +18,12 @@ from __future__ import annotations
 import io
 import json
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .files import write_atomic
+from .files import read_csv_rows, write_atomic
 
 __all__ = ["ResumePoint", "resume_point", "save_world_checkpoint", "save_modules_checkpoint", "restore_world",
            "restore_modules", "KEEP"]
@@ -42,8 +43,7 @@ def _keep_last(directory: Path, stem: str) -> None:
 def save_world_checkpoint(out: Path, world) -> None:
     """The world after ``world.ep`` episodes: its stream, counter and records."""
     directory = out / _DIR
-    state = {"episode": world.ep, "rng": world.rng.bit_generator.state,
-             "records": [asdict(r) for r in world.records], "module_sent": world.module_sent}
+    state = {"episode": world.ep, "rng": world.rng.bit_generator.state, "module_sent": world.module_sent}
     write_atomic(directory / f"world-{world.ep:08d}.json", json.dumps(state))
     _keep_last(directory, "world")
 
@@ -52,9 +52,9 @@ def save_modules_checkpoint(out: Path, host, episode: int) -> None:
     """A module process's modules after ``episode`` episodes (all of them have finished it)."""
     ids = sorted(host.actors)
     buf = io.BytesIO()
-    np.savez(buf, ids=np.array(ids), theta=np.array([host.actors[i].learner.theta for i in ids]),
-             decisions=np.array([host.actors[i].learner.decisions for i in ids]),
-             rngs=np.array(json.dumps({"modules": [host.actors[i].learner.rng.bit_generator.state for i in ids],
+    np.savez(buf, ids=np.array(ids), theta=np.array([host.actors[i].core.learner.theta for i in ids]),
+             decisions=np.array([host.actors[i].core.learner.decisions for i in ids]),
+             rngs=np.array(json.dumps({"modules": [host.actors[i].core.learner.rng.bit_generator.state for i in ids],
                                        "shim": None if host.shim is None else host.shim_rng.bit_generator.state})))
     directory = out / _DIR
     stem = f"modules-{ids[0]:05d}"
@@ -86,13 +86,21 @@ def resume_point(out: Path, blocks: list[list[int]]) -> ResumePoint:
 
 
 def restore_world(world, point: ResumePoint) -> None:
-    """Put a fresh WorldService where the checkpointed one was."""
+    """Put a fresh WorldService where the checkpointed one was; its records are metrics.csv's first
+    rows (written before the checkpoint), so the checkpoint itself stays small."""
     from .world_service import EpisodeRecord
 
     state = json.loads(point.world.read_text())
     world.ep = state["episode"]
     world.rng.bit_generator.state = state["rng"]
-    world.records = [EpisodeRecord(**r) for r in state["records"]]
+    rows = read_csv_rows(point.world.parent.parent / "metrics.csv", world.ep)
+    if len(rows) != world.ep:
+        raise ValueError(f"metrics.csv holds {len(rows)} episodes, the checkpoint {world.ep}")
+    turns = world.cfg.steps * world.n
+    world.records = [EpisodeRecord(int(r["episode"]), float(r["reward"]), float(r["agreed_reward"]),
+                                   float(r["wall_s"]), float(r["play_s"]), float(r["agree_s"]),
+                                   int(r["module_messages"]), int(r["agree_messages"]), turns,
+                                   int(r["missed_turns"]), int(r["alive"])) for r in rows]
     world.module_sent = {int(k): v for k, v in state["module_sent"].items()}
 
 
@@ -107,11 +115,11 @@ def restore_modules(host, path: Path, episode: int) -> None:
         rngs = json.loads(str(data["rngs"]))
         for k, mid in enumerate(ids):
             actor = host.actors[mid]
-            lr = actor.learner
+            lr = actor.core.learner
             lr.theta[:] = data["theta"][k]
             lr.expt[:] = exp_table(lr.theta)
             lr.rng.bit_generator.state = rngs["modules"][k]
             lr.decisions = int(data["decisions"][k])
-            actor.ep = episode
+            actor.core.episode = episode
         if host.shim is not None and rngs["shim"] is not None:
             host.shim_rng.bit_generator.state = rngs["shim"]

@@ -25,6 +25,7 @@ from srmr_actors.transport.codec import WORLD, Header, Reject, decode, encode
 from srmr_actors.transport.config import zenoh_config
 from srmr_actors.transport.messages import CTL
 
+
 def forged(run: str, attack: str, ep: int, steps: int, ready: bytes | None) -> tuple[str, bytes]:
     now = time.time_ns()
     if attack == "future-obs":

@@ -53,7 +53,10 @@ def test_two_default_runs_at_once_stay_apart_and_each_learns_what_learn_learns(t
 def _peers_and_samples(endpoint: str, run: str, security: Security | None, seconds: float = 3.0):
     """What a session of an outsider (with or without credentials) reaches: peer ids, samples of the run."""
     got = []
-    with zenoh.open(zenoh_config(connect=[endpoint], security=security)) as session:
+    config = zenoh_config(connect=[endpoint])
+    if security is not None:
+        security.apply(config)
+    with zenoh.open(config) as session:
         session.declare_subscriber(keys.all_keys(run), lambda s: got.append(str(s.key_expr)))
         time.sleep(seconds)
         return list(session.info.peers_zid()), got

@@ -6,12 +6,16 @@ import argparse
 import importlib
 import sys
 
-from .flags import add_actor_flags, add_flags, config_from_args, options_from_args
+from srmr_actors.options import ActorOptions
+
+from .config_file import add_out_flags, apply_config_file
+from .flags import ACTOR_FLAGS, add_actor_flags, add_flags, config_from_args, options_from_args
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
 #: modules that add their own subcommands with ``register(sub)``; keep one idea per module
-COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.experiment_cli", "tools.trace_cli")
+COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.compare", "tools.experiment_cli", "tools.trace_cli",
+                                     "tools.view_cli")
 
 
 def _learn(args: argparse.Namespace) -> int:
@@ -21,7 +25,7 @@ def _learn(args: argparse.Namespace) -> int:
         learn(None, args.resume, resume=True, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
         return 0
     learn(config_from_args(args), args.out, trials=args.trials, procs=args.procs,
-          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet,
+          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet, force=args.force,
           checkpoint_every=args.checkpoint_every)
     return 0
 
@@ -36,7 +40,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from .bench import bench
 
-    bench(modules=args.modules, episodes=args.episodes, actors=args.actors)
+    if args.tls and not args.actors:
+        raise ValueError("--tls times the actor engine over TLS; add --actors")
+    bench(modules=args.modules, episodes=args.episodes, actors=args.actors, tls=args.tls, json_path=args.json)
     return 0
 
 
@@ -44,9 +50,11 @@ def _run(args: argparse.Namespace) -> int:
     from .run import run
 
     if args.resume:
-        run(None, None, args.resume, quiet=args.quiet, trace=args.trace, resume=True)
+        run(None, None, args.resume, quiet=args.quiet, trace=args.trace, resume=True, view=args.view,
+            view_port=args.view_port)
         return 0
-    run(config_from_args(args), options_from_args(args), args.out, quiet=args.quiet, trace=args.trace)
+    run(config_from_args(args), options_from_args(args), args.out, quiet=args.quiet, trace=args.trace,
+        force=args.force, view=args.view, view_port=args.view_port)
     return 0
 
 
@@ -68,10 +76,25 @@ def _modules(args: argparse.Namespace) -> int:
 def _router(args: argparse.Namespace) -> int:
     from .run import router
 
-    router(args.endpoint)
+    router(options_from_args(args))
     return 0
 
 
+def _merge(args: argparse.Namespace) -> int:
+    from .run import merge
+
+    merge(args.out, args.parts)
+    return 0
+
+
+def _certs(args: argparse.Namespace) -> int:
+    from .certs import certs
+
+    certs(args.dir, shape=args.shape, procs=args.procs, ids=args.ids, sans=args.san, days=args.days)
+    return 0
+
+
+_NETWORK = ("listen", "router", "tls", "zenoh_config")
 _ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "mode", "staleness", "agree_time",
               "agree_eps", "activation", "alpha",
               "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "seed")
@@ -121,34 +144,59 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", metavar="DIR", help="continue the interrupted trial in DIR from its last checkpoint "
                                                     "(its own config; other flags are ignored)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    add_out_flags(p)
     p.set_defaults(func=_learn)
 
-    p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh", run=None, endpoint=None)
+    p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh",
+                   tuple(f for f in ACTOR_FLAGS if f not in ("listen", "router")), run=None, endpoint=None)
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
+    p.add_argument("--view", action="store_true", help="serve the live view (a page on 127.0.0.1) beside the run "
+                   "and print its address")
+    p.add_argument("--view-port", type=int, default=0, metavar="PORT", help="the live view's port (default: a free one)")
     p.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR from its last checkpoint "
                                                     "(its own config and options; other flags are ignored)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    add_out_flags(p)
     p.set_defaults(func=_run)
 
     p = _actor_job(sub, "world", "the world service alone (module processes started with srmr modules)",
-                   ("run", "endpoint", "turn_deadline", "barrier_deadline", "startup_timeout", "on_death",
-                    "checkpoint_every"))
+                   ("run", "endpoint", *_NETWORK, "procs", "turn_deadline", "barrier_deadline", "startup_timeout",
+                    "on_death", "checkpoint_every"))
     p.add_argument("--out", default="results/world", help="results directory (default: results/world)")
     _secret_flag(p)
     p.set_defaults(func=_world)
 
     p = _actor_job(sub, "modules", "host some module actors, connecting to a world service",
-                   ("run", "endpoint", "round_deadline", "startup_timeout", "delay", "loss", "per_link",
-                    "checkpoint_every"))
+                   ("run", "endpoint", *_NETWORK, "round_deadline", "startup_timeout", "delay", "loss",
+                    "per_link", "checkpoint_every"))
     p.add_argument("--ids", required=True, help="module ids to host, e.g. 0-7 or 0,2,4")
     p.add_argument("--out", default="results/world", help="where the policies go (parts/; default: results/world)")
     _secret_flag(p)
     p.set_defaults(func=_modules)
 
     p = sub.add_parser("router", help="a bare Zenoh router for runs spread over several hosts")
-    add_actor_flags(p, ("endpoint",))
+    add_actor_flags(p, ("run", "tls", "zenoh_config"))
+    p.add_argument("--endpoint", default=ActorOptions().endpoint, metavar="tcp/IP:PORT",
+                   help=f"where the router listens: the others' --router (default: {ActorOptions().endpoint})")
     p.set_defaults(func=_router)
+
+    p = sub.add_parser("merge", help="finish a hand-started run: merge the module processes' policies into "
+                       "the world's results directory")
+    p.add_argument("out", help="the results directory srmr world wrote")
+    p.add_argument("parts", nargs="*", help="other --out directories of srmr modules (default: OUT alone)")
+    p.set_defaults(func=_merge)
+
+    p = sub.add_parser("certs", help="a run CA and a certificate per role, for --tls")
+    p.add_argument("dir", help="new directory for the certificates")
+    add_flags(p, ("shape",))
+    add_actor_flags(p, ("procs",))
+    p.add_argument("--ids", action="append", metavar="IDS",
+                   help="module ids of one process, e.g. 0-7; repeat per process (instead of --shape/--procs)")
+    p.add_argument("--san", action="append", default=[], metavar="ADDR",
+                   help="an address the processes use (IP or host name), put in every certificate; repeat")
+    p.add_argument("--days", type=int, default=30, help="validity in days (default: 30)")
+    p.set_defaults(func=_certs)
 
     p = sub.add_parser("evaluate", help="test a saved policy (or the reference gait): displacement, stuck runs")
     p.add_argument("policy", nargs="?", help="policy.npz (omit with --gait)")
@@ -156,7 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shape", default=None, help="shape for --gait (default: 5x3) or to override the policy's")
     p.add_argument("--runs", type=int, default=10, help="test episodes (default: 10)")
     p.add_argument("--steps", type=int, default=None, metavar="T", help="timesteps per test (default: learned T)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the test runs (default: 0)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the test runs (default: 1,000,000 + the "
+                   "policy's learning seed, the test protocol of docs/RESULTS.md; 1,000,000 for --gait)")
     p.add_argument("--gif", metavar="FILE", help="write an animation of the last test run")
     p.set_defaults(func=_evaluate)
 
@@ -165,6 +214,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=2000, help="episodes timed at 15 modules (fewer when larger)")
     p.add_argument("--actors", action=argparse.BooleanOptionalAction, default=False,
                    help="also time the actor engine over Zenoh")
+    p.add_argument("--tls", action="store_true",
+                   help="with --actors: every link mutual TLS with access control (certificates made for the bench)")
+    p.add_argument("--json", metavar="FILE", help="write the actor figures as JSON (with --actors)")
     p.set_defaults(func=_bench)
 
     for name in COMMAND_MODULES:
@@ -178,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     from srmr_actors.launcher import RunFailed
 
     try:
+        args = apply_config_file(parser, argv, args)
         return int(args.func(args) or 0)
     except RunFailed as exc:  # the run started and failed: its results so far are written
         print(f"srmr {args.command}: error: {exc}", file=sys.stderr)

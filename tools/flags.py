@@ -1,4 +1,4 @@
-"""The common flags of DESIGN §7, defined once so a flag means the same in every command."""
+"""The common flags of docs/DESIGN.md §7, defined once so a flag means the same in every command."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, Ru
 from srmr_actors.options import ON_DEATH, ActorOptions
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
-__all__ = ["add_flags", "config_from_args", "RUN_FLAGS", "add_actor_flags", "options_from_args"]
+from .config_file import CONFIG_FIELDS, OPTION_FIELDS
+
+__all__ = ["add_flags", "config_from_args", "RUN_FLAGS", "ACTOR_FLAGS", "add_actor_flags", "options_from_args"]
 
 _FIELD_DOCS = {f.name: f for f in fields(RunConfig)}
 
@@ -21,6 +23,8 @@ def _shape_arg(value: str) -> str:
     """A WxH name, or a file of ASCII art (its text goes into the config, so results are self-contained)."""
     path = Path(value)
     if "x" in value and value.replace("x", "").isdigit():
+        return value
+    if "\n" in value and set(value) <= set("#.X\n "):  # ASCII art itself, as a config file holds it
         return value
     if path.is_file():
         return path.read_text()
@@ -62,9 +66,10 @@ def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAG
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
-    """The RunConfig the parsed flags describe; bad combinations raise ValueError with the rule."""
+    """The RunConfig the parsed flags describe, over a ``--config`` file's fields; bad combinations
+    raise ValueError with the rule."""
     values = {name: getattr(args, name) for name in RUN_FLAGS if hasattr(args, name)}
-    return RunConfig(**values)
+    return RunConfig(**{**getattr(args, CONFIG_FIELDS, {}), **values})
 
 
 def _seconds(text: str) -> float:
@@ -81,6 +86,12 @@ def _seconds(text: str) -> float:
 _ACTOR_FLAGS: dict[str, dict] = {
     "run": dict(flag="--run-id", metavar="ID", help="run id: keys live under srmr/<ID>/"),
     "endpoint": dict(metavar="tcp/IP:PORT", help="where the world service listens"),
+    "listen": dict(metavar="tcp/IP:PORT", help="where this process listens for the others (across hosts: an "
+                   "address they can reach; port 0 picks one)"),
+    "router": dict(metavar="tcp/IP:PORT", help="connect only to this srmr router (a star) instead of meshing"),
+    "tls": dict(metavar="DIR", help="the run's certificates from srmr certs: every link TLS with mutual "
+                "authentication, each process confined to its own keys"),
+    "zenoh_config": dict(metavar="FILE", help="your own Zenoh config (JSON5), laid under srmr's settings"),
     "procs": dict(type=int, metavar="P", help="module processes"),
     "turn_deadline": dict(type=_seconds, metavar="S", help="seconds before a missing action becomes a NOP"),
     "round_deadline": dict(type=_seconds, metavar="S", help="seconds a module waits per agreement round"),
@@ -94,7 +105,10 @@ _ACTOR_FLAGS: dict[str, dict] = {
 }
 
 
-def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = tuple(_ACTOR_FLAGS),
+ACTOR_FLAGS = tuple(_ACTOR_FLAGS)
+
+
+def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = ACTOR_FLAGS,
                     **defaults: object) -> None:
     """Add the named ActorOptions flags."""
     base = ActorOptions()
@@ -102,14 +116,15 @@ def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = tu
         spec = dict(_ACTOR_FLAGS[name])
         flag = spec.pop("flag", "--" + name.replace("_", "-"))
         default = defaults.get(name, getattr(base, name))
-        spec["help"] = f"{spec['help']} (default: {'a fresh one' if default is None else default})"
+        spec["help"] = f"{spec['help']} (default: {'a fresh one' if default is None else default if default != '' else '-'})"
         parser.add_argument(flag, dest=name, default=default, **spec)
 
 
 def options_from_args(args: argparse.Namespace) -> ActorOptions:
-    """The ActorOptions of the parsed flags; a run id or endpoint left as None is made fresh (a
-    command that launches its own processes never shares them with another run)."""
-    values = {name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)}
-    if values.get("run", "") is None or values.get("endpoint", "") is None:
+    """The ActorOptions of the parsed flags (over those of --config); a run id or endpoint left
+    unset is made fresh (a command that launches its own processes never shares them with another run)."""
+    flags = {name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)}
+    values = {**getattr(args, OPTION_FIELDS, {}), **{k: v for k, v in flags.items() if v is not None}}
+    if "run" in flags and ("run" not in values or "endpoint" not in values):
         return ActorOptions.private(**values)
     return ActorOptions(**values)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -14,8 +15,10 @@ from srmr_actors.config import RunConfig
 from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.files import check_writable
 from srmr_actors.launcher import (
+    ActorRun,
     RunFailed,
     check_before_launch,
+    collect,
     host_modules_files,
     run_actors,
     serve_world_files,
@@ -24,9 +27,9 @@ from srmr_actors.launcher import (
 from srmr_actors.options import ActorOptions
 from srmr_actors.private import config_digest
 from srmr_actors.resume import resume_point
-from srmr_actors.transport.auth import read_secret_file, write_secret_file
+from srmr_actors.transport.auth import new_secret, read_secret_file, write_secret_file
 
-from .results import plot_curves, write_config
+from .results import claim_out, plot_curves, write_config
 
 __all__ = ["run", "check_actor_config"]
 
@@ -44,27 +47,83 @@ def check_actor_config(cfg: RunConfig) -> None:
 
 
 def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, quiet: bool = False,
-        trace: str | Path | None = None, resume: bool = False):
+        trace: str | Path | None = None, force: bool = False, view: bool = False, view_port: int = 0,
+        resume: bool = False):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
-    ``trace``: also record every message to this MCAP file (DESIGN §6) and report its gaps.
+    ``trace``: also record every message to this MCAP file (docs/DESIGN.md §6) and report its gaps.
+    ``out`` is refused if it holds another run, unless ``force`` empties it. ``view``: serve the
+    live view beside the run (on ``view_port``, 0: a free one) and print its address.
     ``resume``: continue the interrupted run in ``out`` (its own config and options, under a fresh
     run id and port) from the newest checkpoint every part saved.
     Raises RunFailed (after writing and naming what the run left) if any part of it failed.
     """
-    out = Path(out)
     point = None
     if resume:
+        out = Path(out)
         cfg, opts, point = _resume(out)
     check_actor_config(cfg)
-    check_before_launch(opts, out)
-    if point is None and (out / "metrics.csv").exists():
-        raise ValueError(f"{out} holds the results of a run already; choose another --out (or --resume {out})")
+    check_before_launch(opts, Path(out))
+    if point is None:
+        out = claim_out(out, force)
     write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
                  endpoint=opts.endpoint, **({"resumed_from_episode": point.episode} if point else {}))
     if not quiet:
         again = f", resuming at episode {point.episode}" if point else ""
-        print(f"run {opts.run} on {opts.endpoint} (authenticated sessions){again}, results in {out}/")
+        print(f"run {opts.run} on {opts.endpoint}{again}, results in {out}/", flush=True)
+    secret = None if opts.tls else new_secret()  # TLS runs authenticate by certificate instead
+    with LiveView(opts, view_port, secret) if view else contextlib.nullcontext():
+        return _run(cfg, opts, out, quiet=quiet, trace=trace, point=point, secret=secret)
+
+
+def _resume(out: Path):
+    """The config, fresh options and resume point of the interrupted run in ``out``."""
+    try:
+        saved = json.loads((out / "config.json").read_text())
+        cfg = RunConfig.from_dict(saved["config"])
+        opts = ActorOptions(**saved["options"])
+    except FileNotFoundError:
+        raise ValueError(f"{out}: no config.json, so no run to resume") from None
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{out}/config.json is not an srmr run's ({type(exc).__name__}: {exc})") from None
+    if not opts.router and not opts.listen:
+        opts = opts.fresh()
+    return cfg, opts, resume_point(out, split_ids(cfg.n_modules, opts.procs))
+
+
+class LiveView:
+    """``srmr run --view``: the view server in a process of its own for the run's duration."""
+
+    def __init__(self, opts: ActorOptions, port: int, secret: str | None = None, timeout: float = 30.0) -> None:
+        import multiprocessing as mp
+
+        from .view_cli import view_process
+
+        ctx = mp.get_context("spawn")
+        mine, theirs = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=view_process, args=(opts.to_json(), port, theirs, secret),
+                                 name="srmr-view", daemon=True)
+        self._proc.start()
+        address = mine.recv() if mine.poll(timeout) else "error: the view server did not start within 30 s"
+        if address.startswith("error"):
+            self.__exit__()
+            raise RuntimeError(f"--view: {address.removeprefix('error: ')}")
+        print(f"live view: {address} (run {opts.run}; it stops with the run)", flush=True)
+
+    def __enter__(self) -> LiveView:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join(10)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5)
+
+
+def _run(cfg: RunConfig, opts: ActorOptions, out: Path, *, quiet: bool, trace: str | Path | None, point,
+         secret: str | None):
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
                f"({opts.procs} procs)", disable=quiet, initial=point.episode if point else 0)
 
@@ -73,12 +132,21 @@ def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, qu
         bar.set_postfix(reward=f"{reward:+.2f}")
 
     try:
-        result = run_actors(cfg, opts, out, on_end=on_end, trace=trace, resume=point)
+        result = run_actors(cfg, opts, out, on_end=on_end, trace=trace, resume=point, secret=secret,
+                            secure=secret is not None)
     finally:
         bar.close()
+    _finish(cfg, out, result, quiet=quiet, trace=trace)
+    if result.failure:
+        raise RunFailed(result.failure)
+    return result
+
+
+def _finish(cfg: RunConfig, out: Path, result: ActorRun, *, quiet: bool, trace: str | Path | None = None) -> None:
+    """The learning curve and the summary lines of an actor run (a failed one too: what it kept)."""
     rewards = np.atleast_1d(result.rewards)
     gait = evaluate_gait(cfg, runs=10, seed=cfg.seed).mean
-    files = list(result.files)
+    files = [name for name in ("config.json", "metrics.csv", "policy.npz", "world.json") if (out / name).exists()]
     if len(rewards):
         plot_curves(out / "learning_curve.png", {f"{cfg.learner} over Zenoh": rewards[None, :]},
                     title=f"srmr run: {cfg.learner}/{cfg.agreement} K={cfg.rounds} on {cfg.final_shape.name}, "
@@ -89,8 +157,7 @@ def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, qu
         tail = f"; mean reward of the last {n_tail}: {rewards[-n_tail:].mean():.3f}" if n_tail else ""
         print(f"{len(rewards)} episodes in {result.seconds:.1f} s ({result.stop_reason or 'no episode'}){tail}; "
               f"reference gait {gait:.3f}")
-        rejects = sum(result.world.get("rejects", {}).values()) + sum(result.world.get("module_rejects", {}).values())
-        print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; rejected messages: {rejects}")
+        print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; {rejects_line(result.world)}")
         stale = result.world.get("stale_policies")
         if stale:
             print(f"policies of modules {', '.join(stale)} are from their last checkpoint "
@@ -101,22 +168,21 @@ def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, qu
             print(summary_line(trace))
     if not quiet or result.failure:  # a failed run always says what it kept
         print(f"results in {out}/ ({', '.join(files) or 'nothing written'})")
-    if result.failure:
-        raise RunFailed(result.failure)
-    return result
 
 
-def _resume(out: Path):
-    """The config, fresh options and resume point of the interrupted run in ``out``."""
-    try:
-        saved = json.loads((out / "config.json").read_text())
-        cfg = RunConfig.from_dict(saved["config"])
-        opts = ActorOptions(**saved["options"]).fresh()
-    except FileNotFoundError:
-        raise ValueError(f"{out}: no config.json, so no run to resume") from None
-    except (KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{out}/config.json is not an srmr run's ({type(exc).__name__}: {exc})") from None
-    return cfg, opts, resume_point(out, split_ids(cfg.n_modules, opts.procs))
+def rejects_line(world: dict) -> str:
+    """The run's rejected messages, and what they mean for its results."""
+    kinds: dict[str, int] = {}
+    for counts in (world.get("rejects", {}), world.get("module_rejects", {})):
+        for kind, n in counts.items():
+            kinds[kind] = kinds.get(kind, 0) + n
+    total = sum(kinds.values())
+    if not total:
+        return "rejected messages: 0 (every message received passed its checks)"
+    by_kind = ", ".join(f"{k} {n}" for k, n in kinds.items() if n)
+    return (f"rejected messages: {total} ({by_kind}); each was ignored and changed nothing. 'episode' rejects are "
+            "late messages of an episode already finished; any other kind means a foreign or broken sender: "
+            "see world.json")
 
 
 def _secret(secret_file: str | None, *, create: bool) -> str | None:
@@ -133,14 +199,49 @@ def _secret(secret_file: str | None, *, create: bool) -> str | None:
 
 
 def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, secret_file: str | None = None) -> None:
-    """The world service alone, for runs whose module processes are started by hand."""
+    """The world service alone, for runs whose module processes are started by hand; ``srmr merge OUT``
+    then completes OUT as ``srmr run`` would have."""
     check_actor_config(cfg)
-    check_before_launch(opts, Path(out))
-    secret = _secret(secret_file, create=True)
-    print(f"world of run {opts.run} listening on {opts.endpoint}, config digest {config_digest(cfg)}")
+    out = Path(out)
+    check_before_launch(opts, out)
+    secret = None if opts.tls else _secret(secret_file, create=True)
+    for stale in (out / "parts").glob("*.npz") if (out / "parts").exists() else ():
+        stale.unlink()
+    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
+                 endpoint=opts.endpoint)
+    print(f"world of run {opts.run} on {opts.router or opts.endpoint}, config digest {config_digest(cfg)}",
+          flush=True)
     reason = serve_world_files(cfg, opts, out, secret=secret)
     if reason != "finished":
         raise RunFailed(reason)
+
+
+def merge(out: str | Path, parts: list[str] | None = None) -> ActorRun:
+    """Complete a hand-started run's results directory: copy the module processes' parts/ from
+    ``parts`` (their --out directories, e.g. fetched from other hosts) into ``out``, merge them into
+    policy.npz and plot, as ``srmr run`` does."""
+    import json
+    import shutil
+
+    out = Path(out)
+    try:
+        saved = json.loads((out / "config.json").read_text())
+        cfg = RunConfig.from_dict(saved["config"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{out} is not a results directory srmr world wrote (config.json: {exc})") from None
+    if not (out / "metrics.csv").exists():
+        raise ValueError(f"{out} has no metrics.csv: run srmr world --out {out} first")
+    for directory in map(Path, parts or []):
+        found = sorted((directory / "parts").glob("modules-*.npz"))
+        if not found:
+            raise ValueError(f"{directory} has no parts/modules-*.npz: give srmr modules' --out directories")
+        if directory.resolve() != out.resolve():
+            (out / "parts").mkdir(exist_ok=True)
+            for part in found:
+                shutil.copy2(part, out / "parts" / part.name)
+    result = collect(cfg, out)
+    _finish(cfg, out, result, quiet=False)
+    return result
 
 
 def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path, *,
@@ -151,7 +252,8 @@ def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | 
     if bad:
         raise ValueError(f"module ids {bad} are outside 0..{cfg.n_modules - 1} for shape {cfg.final_shape.name}")
     check_writable(out)
-    reason = host_modules_files(cfg, opts, ids, out, secret=_secret(secret_file, create=False))
+    secret = None if opts.tls else _secret(secret_file, create=False)
+    reason = host_modules_files(cfg, opts, ids, out, secret=secret)
     if reason != "finished":
         raise RunFailed(reason)
 
@@ -167,9 +269,12 @@ def parse_ids(text: str) -> list[int]:
     return sorted(set(ids))
 
 
-def router(endpoint: str) -> None:
+def router(opts: ActorOptions) -> None:
     """A bare Zenoh router for runs spread over several hosts; runs until interrupted."""
+    from srmr_actors.network import router_session_config
     from srmr_actors.transport.router import serve_router
 
-    print(f"zenoh router listening on {endpoint}; Ctrl-C stops it")
-    asyncio.run(serve_router(endpoint))
+    config = router_session_config(opts)
+    print(f"zenoh router listening on {config.get_json('listen/endpoints')}"
+          f"{' (TLS, run ' + opts.run + ')' if opts.tls else ''}; Ctrl-C stops it", flush=True)
+    asyncio.run(serve_router(config))

@@ -1,11 +1,25 @@
-"""Zenoh access control from a description of roles: who may publish and subscribe where.
+"""Zenoh access control that confines each role of a run to its own keys (docs/DESIGN.md §5).
 
-A :class:`Role` names its subjects — Zenoh usernames (user/password authentication) or
-certificate common names (TLS) — and the key expressions it may publish on and subscribe to.
-:func:`access_control` turns roles into the ``access_control`` section of a zenoh config; every
-process of a run carries the same section, so each refuses, on arrival, a ``put`` from a remote
-whose role may not publish on that key (a module posing as the world on ``world/ctl``, say).
-Anything not allowed is denied; a remote that matches no role can do nothing.
+One builder serves both ways a process proves who it is: the common name (CN) of its TLS
+certificate (``--tls``), or its Zenoh username (user/password authentication, transport/auth.py).
+Zenoh checks a message where it *enters* a process (ingress), against the identity of the link it
+came in on, so every process of a run carries the same rules for every role, and a process with
+valid credentials still cannot make anyone accept its puts on another role's keys. What each role
+may put or declare a token on:
+
+- ``world``: ``world/ctl``, every module's ``obs`` and ``reward``, the live view's frames; tokens
+  ``alive/world`` and its config digest ``alive/config/<digest>``;
+- ``modules-…`` (TLS: one per process, its own modules' keys) or ``modules`` (usernames: any
+  module's): ``act``, ``agree`` and ``stats``; tokens ``alive/m/<id>``;
+- ``replay``: every key of the run (it re-publishes a recorded run);
+- ``router``: everything, since all it delivers comes from others; it applies the same rules
+  on its own ingress, so in a star the check happens at the router;
+- ``recorder`` / ``observer`` (also the live view's; and anything else with the run's credentials):
+  nothing; it may only subscribe.
+
+Everyone may subscribe to the run's keys and see which runs' worlds are there (so a module given
+the wrong run id is told). With usernames only a listener learns who connected (Zenoh's
+user/password check is one-way), so only the world, which accepts every link, applies these rules.
 """
 
 from __future__ import annotations
@@ -14,92 +28,105 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from . import keys
+from .certs import Role, RunCerts
+from .keys import MODULE_KINDS
 
-__all__ = ["Role", "access_control", "run_roles", "run_access", "ROLES"]
+__all__ = ["Grant", "access_control", "role_grants", "tls_access", "run_access", "USER_ROLES"]
 
-_DECLARE = ["declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+_SUBSCRIBE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+_ALL = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+        "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
+_WORLD_PUTS = ("world/ctl", "m/*/obs", "m/*/reward", "@view/frame")
+_WORLD_TOKENS = ("alive/world", "alive/config/*")
+_MODULE_PUTS = tuple(kind for kind in MODULE_KINDS if kind not in ("obs", "reward"))
+
+USER_ROLES = ("world", "modules", "observer")
+"""The usernames of a run with user/password authentication."""
 
 
 @dataclass(frozen=True)
-class Role:
-    """A part of a run and what it may do on the wire."""
+class Grant:
+    """What one role may do on the wire, and how its sessions are recognised."""
 
     name: str
-    """Unique id of the role (also the rule and subject ids' stem)."""
-    usernames: tuple[str, ...] = ()
-    """Zenoh usernames of its sessions (transport/auth/usrpwd)."""
+    """Unique id of the role (the rules' and subjects' ids stem from it)."""
     cert_common_names: tuple[str, ...] = ()
     """Common names of its TLS certificates."""
-    publish: tuple[str, ...] = ()
+    usernames: tuple[str, ...] = ()
+    """Zenoh usernames of its sessions (transport/auth/usrpwd)."""
+    puts: tuple[str, ...] = ()
     """Key expressions it may put on."""
-    subscribe: tuple[str, ...] = ()
-    """Key expressions it may subscribe to (and hold or watch liveliness tokens on)."""
-
-    def __post_init__(self) -> None:
-        if not self.usernames and not self.cert_common_names:
-            raise ValueError(f"role {self.name!r} names no subject: give usernames or cert_common_names")
+    tokens: tuple[str, ...] = ()
+    """Key expressions it may declare liveliness tokens on."""
+    everything: bool = False
+    """Every message on the run's keys (a router forwards what others sent)."""
 
 
-def _subjects(role: Role) -> list[dict]:
-    """One subject per identity kind: zenoh ANDs the properties inside a subject, so keep them apart."""
-    out = []
-    if role.usernames:
-        out.append({"id": f"{role.name}-users", "usernames": list(role.usernames)})
-    if role.cert_common_names:
-        out.append({"id": f"{role.name}-certs", "cert_common_names": list(role.cert_common_names)})
-    return out
+def role_grants(role: Role, run: str) -> tuple[list[str], list[str]]:
+    """(keys ``role`` may put on, keys it may hold liveliness tokens on) in run ``run``."""
+    root = f"srmr/{run}"
+    if role.ids:
+        return ([f"{root}/m/{i}/{kind}" for i in role.ids for kind in _MODULE_PUTS],
+                [f"{root}/alive/m/{i}" for i in role.ids])
+    if role.name == "world":
+        return [f"{root}/{k}" for k in _WORLD_PUTS], [f"{root}/{k}" for k in _WORLD_TOKENS]
+    if role.name in ("replay", "router"):
+        return [f"{root}/**"], [f"{root}/**"]
+    if role.name == "modules":  # usernames: one role for every module process
+        return [f"{root}/m/*/{kind}" for kind in _MODULE_PUTS], [f"{root}/alive/m/*"]
+    return [], []
 
 
-def access_control(roles: Sequence[Role]) -> dict:
-    """The ``access_control`` config section (zenoh 1.x) for ``roles``; default deny.
-
-    Per role: ``put`` arriving from it (ingress) only on its ``publish`` keys; ``put`` sent to it
-    (egress) and its subscriptions and liveliness declarations only on its ``subscribe`` keys.
-    """
-    names = [r.name for r in roles]
+def access_control(grants: Sequence[Grant], run: str) -> dict:
+    """The ``access_control`` section every process of run ``run`` uses: default deny, grants by role."""
+    names = [g.name for g in grants]
     if len(set(names)) != len(names):
         raise ValueError(f"role names must be unique: {names}")
-    rules, subjects, policies = [], [], []
-    for role in roles:
+    rules: list[dict] = [
+        {"id": "egress", "messages": _ALL, "flows": ["egress"], "permission": "allow", "key_exprs": ["**"]},
+        {"id": "subscribe", "messages": _SUBSCRIBE, "flows": ["ingress"], "permission": "allow",
+         "key_exprs": [f"srmr/{run}/**", f"srmr/{run}/@view/frame", keys.any_world()]},  # '**' matches no '@'
+    ]
+    subjects: list[dict] = [{"id": "run"}]
+    policies: list[dict] = [{"rules": ["egress", "subscribe"], "subjects": ["run"]}]
+    for grant in grants:
+        granted = []
+        if grant.everything:
+            rules.append({"id": grant.name, "messages": _ALL, "flows": ["ingress"], "permission": "allow",
+                          "key_exprs": [f"srmr/{run}/**"]})
+            granted.append(grant.name)
+        else:
+            for kind, exprs in (("put", grant.puts), ("liveliness_token", grant.tokens)):
+                if exprs:
+                    rules.append({"id": f"{grant.name}-{kind}", "messages": [kind], "flows": ["ingress"],
+                                  "permission": "allow", "key_exprs": list(exprs)})
+                    granted.append(f"{grant.name}-{kind}")
+        if not granted:
+            continue
+        # zenoh ANDs the properties inside one subject: one subject per kind of identity
         own = []
-        if role.publish:
-            rules.append({"id": f"{role.name}-publish", "permission": "allow", "flows": ["ingress"],
-                          "messages": ["put", "delete"], "key_exprs": list(role.publish)})
-            own.append(f"{role.name}-publish")
-        if role.subscribe:
-            rules.append({"id": f"{role.name}-receive", "permission": "allow", "flows": ["egress"],
-                          "messages": ["put", "delete"], "key_exprs": list(role.subscribe)})
-            rules.append({"id": f"{role.name}-declare", "permission": "allow", "flows": ["ingress", "egress"],
-                          "messages": _DECLARE, "key_exprs": list(role.subscribe)})
-            own += [f"{role.name}-receive", f"{role.name}-declare"]
-        role_subjects = _subjects(role)
-        subjects += role_subjects
-        if own:
-            policies.append({"id": role.name, "rules": own, "subjects": [s["id"] for s in role_subjects]})
+        if grant.cert_common_names:
+            own.append({"id": grant.name, "cert_common_names": list(grant.cert_common_names)})
+        if grant.usernames:
+            own.append({"id": f"{grant.name}-users" if own else grant.name, "usernames": list(grant.usernames)})
+        if not own:
+            raise ValueError(f"role {grant.name!r} names no subject: give cert_common_names or usernames")
+        subjects += own
+        policies.append({"rules": granted, "subjects": [s["id"] for s in own]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
 
-ROLES = ("world", "modules", "observer")
-"""The roles of a run: the world service, module processes, and watchers (launcher, recorder)."""
+def _grant(role: Role, run: str, **identity: tuple[str, ...]) -> Grant:
+    puts, tokens = role_grants(role, run)
+    return Grant(role.name, puts=tuple(puts), tokens=tuple(tokens), everything=role.name == "router", **identity)
 
 
-def run_roles(run: str, *, usernames: bool = True) -> list[Role]:
-    """The roles of run ``run``: the world publishes world keys, module processes module keys,
-    observers nothing; everyone may subscribe to the whole run, and see which runs' worlds are
-    there (so a module given the wrong run id is told). Subjects are the role names as usernames
-    (or, with ``usernames=False``, as certificate common names)."""
-    everything = (keys.all_keys(run), keys.any_world())
-    world_keys = (keys.world_ctl(run), *(keys.module_wildcard(run, k) for k in ("obs", "reward")))
-    module_keys = tuple(keys.module_wildcard(run, k) for k in ("act", "agree", "stats"))
-    publish = {"world": world_keys, "modules": module_keys, "observer": ()}
-
-    def subject(name: str) -> dict:
-        return {"usernames": (name,)} if usernames else {"cert_common_names": (name,)}
-
-    return [Role(name, publish=publish[name], subscribe=everything, **subject(name)) for name in ROLES]
+def tls_access(certs: RunCerts, run: str) -> dict:
+    """A TLS run's section: each role recognised by its certificate's common name."""
+    return access_control([_grant(role, run, cert_common_names=(role.name,)) for role in certs.roles], run)
 
 
 def run_access(run: str) -> dict:
-    """The access control section every authenticated process of run ``run`` carries."""
-    return access_control(run_roles(run))
+    """A user/password run's section: each role recognised by its username."""
+    return access_control([_grant(Role(name), run, usernames=(name,)) for name in USER_ROLES], run)

@@ -26,7 +26,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from .access import ROLES, run_access
+from .access import USER_ROLES, run_access
 
 __all__ = ["Security", "new_secret", "read_secret_file", "write_secret_file", "forget_dictionary"]
 
@@ -76,21 +76,22 @@ class Security:
     run: str
 
     def __post_init__(self) -> None:
-        if self.role not in ROLES:
-            raise ValueError(f"role {self.role!r}: use one of {', '.join(ROLES)}")
+        if self.role not in USER_ROLES:
+            raise ValueError(f"role {self.role!r}: use one of {', '.join(USER_ROLES)}")
 
     def __repr__(self) -> str:  # never print the secret
         return f"Security(role={self.role!r}, run={self.run!r})"
 
-    def apply(self, config) -> None:
-        """Put user/password authentication and the run's access control into a zenoh config."""
+    def apply(self, config, *, access: bool = True) -> None:
+        """Put user/password authentication and (``access``: unless TLS brought its own) the run's
+        access control into a zenoh config."""
         fd, path = tempfile.mkstemp(prefix="srmr-auth-", suffix=".txt")  # mode 0600
         with os.fdopen(fd, "w") as f:
-            f.write("".join(f"{role}:{_password(self.secret, role)}\n" for role in ROLES))
+            f.write("".join(f"{role}:{_password(self.secret, role)}\n" for role in USER_ROLES))
         _dictionaries.add(path)
         config.insert_json5("transport/auth/usrpwd", json.dumps(
             {"user": self.role, "password": _password(self.secret, self.role), "dictionary_file": path}))
-        if self.role == "world":
+        if self.role == "world" and access:
             # The world only accepts links, so it knows every remote's username and its access
             # control can tell roles apart; a connecting peer is not told the listener's username
             # (zenoh's user/password check is one-way), so module processes carry no access control.

@@ -1,4 +1,4 @@
-"""Msgpack wire format of every srmr message, and the receiver-side checks of DESIGN §5 and §9.
+"""Msgpack wire format of every srmr message, and the receiver-side checks of docs/DESIGN.md §5 and §9.
 
 A message is one msgpack map: the header fields ``v run ep t src seq stamp`` beside the body's
 fields. Numeric arrays travel as msgpack ``bin`` holding little-endian float64 or int32 values, so
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections.abc import Container, Mapping
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
@@ -28,6 +29,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "WORLD",
     "ArrayType",
+    "Encoder",
     "Field",
     "Header",
     "Message",
@@ -161,7 +163,7 @@ class Schema:
 
 @dataclass(frozen=True)
 class Header:
-    """What every message carries besides its body (DESIGN §5); ``v`` is added by :func:`encode`."""
+    """What every message carries besides its body (docs/DESIGN.md §5); ``v`` is added by :func:`encode`."""
 
     run: str
     """Run id."""
@@ -219,19 +221,39 @@ def _wire_value(name: str, value: Any) -> Any:
     )
 
 
+class Encoder:
+    """Encodes one sender's messages on one run; the header's constant part (v, run, src) is packed
+    once, the rest per message, giving the bytes :func:`encode` gives."""
+
+    def __init__(self, run: str, src: int) -> None:
+        Header(run, 0, 0, src, 0, 0)  # the same checks as a header's
+        self._packer = msgpack.Packer(use_bin_type=True)
+        self._pack = pack = self._packer.pack
+        self._v_run = pack("v") + pack(SCHEMA_VERSION) + pack("run") + pack(run)
+        self._src = pack("src") + pack(src)
+        self._keys = {name: pack(name) for name in HEADER_FIELDS}
+
+    def encode(self, ep: int, t: int, seq: int, stamp: int, body: Mapping[str, Any]) -> bytes:
+        """Serialize one message; numpy scalars become Python numbers, arrays become little-endian bin."""
+        for name, value in (("ep", ep), ("t", t), ("seq", seq), ("stamp", stamp)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"header {name}={value!r} is invalid; use an int >= 0")
+        pack, k = self._pack, self._keys
+        parts = [self._packer.pack_map_header(len(HEADER_FIELDS) + len(body)), self._v_run,
+                 k["ep"], pack(ep), k["t"], pack(t), self._src, k["seq"], pack(seq), k["stamp"], pack(stamp)]
+        for name, value in body.items():
+            if not isinstance(name, str) or name in HEADER_FIELDS:
+                raise ValueError(
+                    f"body field name {name!r} is invalid; use a str that is not a header field {HEADER_FIELDS}"
+                )
+            parts.append(pack(name))
+            parts.append(pack(_wire_value(name, value)))
+        return b"".join(parts)
+
+
 def encode(header: Header, body: Mapping[str, Any]) -> bytes:
     """Serialize one message; numpy scalars become Python numbers, arrays become little-endian bin."""
-    doc: dict[str, Any] = {"v": SCHEMA_VERSION}
-    for name in HEADER_FIELDS[1:]:
-        doc[name] = getattr(header, name)
-    for name, value in body.items():
-        if not isinstance(name, str) or name in HEADER_FIELDS:
-            raise ValueError(
-                f"body field name {name!r} is invalid; use a str that is not a header field {HEADER_FIELDS}"
-            )
-        doc[name] = _wire_value(name, value)
-    payload: bytes = msgpack.packb(doc, use_bin_type=True)
-    return payload
+    return Encoder(header.run, header.src).encode(header.ep, header.t, header.seq, header.stamp, body)
 
 
 def _is_int(value: Any) -> bool:
@@ -285,6 +307,8 @@ def _check_range(
             return
         if value.dtype.kind == "f" and not np.isfinite(value).all():
             raise Reject("range", f"field {name!r} holds a non-finite value")
+        if lo is None and hi is None:
+            return  # an unbounded array (choices apply to scalars): no reductions to pay for
         least, most = value.min().item(), value.max().item()
     elif isinstance(value, str):
         if max_len is not None and len(value) > max_len:
@@ -313,7 +337,7 @@ def decode(
     max_bytes: int = 1 << 20,
     limits: Mapping[str, float] | None = None,
 ) -> Message:
-    """Validate and decode one payload, or raise Reject (DESIGN §9: every receiver checks first).
+    """Validate and decode one payload, or raise Reject (docs/DESIGN.md §9: every receiver checks first).
 
     Checks, in order: size, msgpack, map shape, version, header types, run, sender (``src`` in
     ``senders``), episode (``min_ep <= ep``, and ``ep <= max_ep`` when given: the current episode or
@@ -412,16 +436,21 @@ class SeqGuard:
 
 
 class RejectCounter:
-    """Counts rejected messages per kind and logs the first of each kind only (DESIGN §9)."""
+    """Counts rejected messages per kind and logs the first of each kind only (docs/DESIGN.md §9).
+
+    Thread-safe: receivers that validate on zenoh's threads and on the loop share one counter."""
 
     def __init__(self, logger: logging.Logger | None = None) -> None:
         self._counts: dict[RejectKind, int] = dict.fromkeys(REJECT_KINDS, 0)
         self._log = logger or logging.getLogger(__name__)
+        self._lock = threading.Lock()
 
     def add(self, reject: Reject, key: str = "") -> None:
         """Count one reject; the first of its kind is logged as a warning, later ones silently."""
-        self._counts[reject.kind] += 1
-        if self._counts[reject.kind] == 1:
+        with self._lock:
+            self._counts[reject.kind] += 1
+            first = self._counts[reject.kind] == 1
+        if first:
             self._log.warning(
                 "rejected a message on %r (%s); further %r rejects are only counted", key, reject, reject.kind
             )

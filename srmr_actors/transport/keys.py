@@ -1,4 +1,4 @@
-"""Zenoh key expressions of one run, all under ``srmr/<run>/`` (DESIGN §5).
+"""Zenoh key expressions of one run, all under ``srmr/<run>/`` (docs/DESIGN.md §5).
 
 Builders refuse bad run ids and module ids, and :func:`parse` is their exact inverse, so a key seen
 on the wire maps back to one (run, kind, module) triple or is refused as foreign.
@@ -29,6 +29,7 @@ __all__ = [
     "stats",
     "world_config",
     "world_configs",
+    "view_frames",
     "world_ctl",
 ]
 
@@ -136,6 +137,13 @@ def any_world() -> str:
 def all_keys(run: str) -> str:
     """Everything of one run: what the trace recorder subscribes to."""
     return f"{_ROOT}/{check_run(run)}/**"
+
+
+def view_frames(run: str) -> str:
+    """Lattice frames for live viewers, published by the world only while one subscribes. The
+    verbatim chunk ``@view`` is matched by no wildcard, so the recorder's ``srmr/<run>/**`` does not
+    subscribe to it (and so does not make the world publish frames for every traced run)."""
+    return f"{_ROOT}/{check_run(run)}/@view/frame"
 
 
 def parse(key: str) -> tuple[str, Kind, int | None]:
