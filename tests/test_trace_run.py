@@ -174,7 +174,7 @@ def test_verify_names_the_first_divergence_when_one_recorded_message_is_altered(
     p = subprocess.run([*SRMR, "replay", str(tmp_path / "obs.mcap"), "--verify"], cwd=ROOT, capture_output=True,
                        text=True, timeout=60, check=False)
     assert p.returncode == 1, p.stderr
-    assert f"first divergence on {obs_key} (episode 2, t 3" in p.stdout and "field obs" in p.stdout
+    assert f"first divergence on {obs_key} (episode 3, t 3" in p.stdout and "field obs" in p.stdout  # from 1
     p = subprocess.run([*SRMR, "replay", str(path), "--verify", "--actor", "m/2"], cwd=ROOT, capture_output=True,
                        text=True, timeout=60, check=False)
     assert p.returncode == 0 and "m/2: identical" in p.stdout, p.stdout + p.stderr

@@ -67,6 +67,7 @@ class Divergence:
 
     key: str
     ep: int
+    """The message's ``ep`` on the wire (from 0); printed counted from 1, as in metrics.csv."""
     t: int
     seq: int
     field: str
@@ -75,7 +76,7 @@ class Divergence:
     replayed: str
 
     def __str__(self) -> str:
-        return (f"first divergence on {self.key} (episode {self.ep}, t {self.t}, seq {self.seq}): "
+        return (f"first divergence on {self.key} (episode {self.ep + 1}, t {self.t}, seq {self.seq}): "
                 f"field {self.field}: recorded {self.recorded}, replayed {self.replayed}")
 
 
