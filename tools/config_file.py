@@ -29,7 +29,7 @@ OPTION_FIELDS = "_option_fields"
 
 _RUN_FIELDS = {f.name for f in fields(RunConfig)}
 _OPTION_FIELDS = {f.name for f in fields(ActorOptions)}
-_RUN_IDENTITY = ("run", "endpoint")
+_RUN_IDENTITY = ("run", "endpoint", "listen", "router")
 
 
 def add_out_flags(parser: argparse.ArgumentParser) -> None:

@@ -56,7 +56,7 @@ class LiveView:
 
         ctx = mp.get_context("spawn")
         mine, theirs = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=view_process, args=(opts.endpoint, opts.run, port, theirs),
+        self._proc = ctx.Process(target=view_process, args=(opts.to_json(), port, theirs),
                                  name="srmr-view", daemon=True)
         self._proc.start()
         address = mine.recv() if mine.poll(timeout) else "error: the view server did not start within 30 s"

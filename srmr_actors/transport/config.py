@@ -1,4 +1,5 @@
-"""The one helper that turns endpoints into a ``zenoh.Config``, so every session is configured alike."""
+"""The one helper that turns endpoints into a ``zenoh.Config``, so every session is configured alike,
+and the one that says on which thread zenoh runs our callbacks."""
 
 from __future__ import annotations
 
@@ -7,13 +8,14 @@ import json
 import logging
 import re
 import socket
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "Tls", "free_port", "zenoh_config", "check_endpoints", "as_tls"]
+__all__ = ["DEFAULT_LISTEN", "Tls", "free_port", "on_network_thread", "zenoh_config", "check_endpoints", "as_tls"]
 
 log = logging.getLogger("srmr.transport")
 
@@ -160,6 +162,17 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mod
                             json.dumps(theirs), json.dumps(value))
         config.insert_json5(key, json.dumps(value))
     return config
+
+
+def on_network_thread(callback: Callable[[Any], Any]) -> zenoh.handlers.Callback:
+    """A zenoh handler that runs ``callback`` on the zenoh thread that receives the sample.
+
+    A plain Python callable given to zenoh runs on a Python thread of its own, fed from the network
+    thread: one more thread wake per sample, which on a small machine costs as much as the wire
+    (docs/PERFORMANCE.md). The callback must return quickly; it holds the network thread (and the
+    GIL) while it runs.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def free_port() -> int:
