@@ -1,6 +1,6 @@
 """How one process of an actor run joins it: endpoints by topology and role, TLS identity, access control.
 
-Two topologies (DESIGN §5, docs/DEPLOY.md):
+Two topologies (docs/DESIGN.md §5, docs/DEPLOY.md):
 
 - **mesh** (no ``router``): the world listens on ``endpoint``; every other process connects to it
   and listens on ``listen`` (default: loopback, any port), where the others reach it directly

@@ -1,4 +1,4 @@
-"""Runs spread over hosts (DESIGN §5): Linux network namespaces stand in for the hosts.
+"""Runs spread over hosts (docs/DESIGN.md §5): Linux network namespaces stand in for the hosts.
 
 The world runs on one host, the module processes on two others (ids 0-5 and 6-11), the router
 (star topology) on a fourth; everything is started by hand with ``srmr world`` / ``srmr modules``

@@ -1,4 +1,4 @@
-"""srmr certs, TLS configs, access control and a user's Zenoh config, on loopback (DESIGN §5).
+"""srmr certs, TLS configs, access control and a user's Zenoh config, on loopback (docs/DESIGN.md §5).
 
 The same over several hosts, with whole runs, is in test_multihost.py.
 """

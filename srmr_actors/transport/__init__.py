@@ -2,7 +2,7 @@
 
 Submodules are imported explicitly (``from srmr_actors.transport.codec import decode``) so that
 pure users such as the in-process engine and the actor protocol never load zenoh: only the
-submodules that open sessions (bus, config, pingpong, router) import it.
+submodules that open sessions (bus, config, pingpong, router, skeleton) import it.
 """
 
-__all__ = ["bus", "codec", "config", "keys", "messages", "pingpong", "router", "shim"]
+__all__ = ["acl", "bus", "certs", "codec", "config", "keys", "messages", "pingpong", "router", "shim", "skeleton"]

@@ -6,7 +6,7 @@ no decoding and no learning: module processes answer from the zenoh callback tha
 message (on zenoh's network thread), with constant payloads, and the world blocks on a threading
 event between its turns, as zenoh's z_ping does. Dividing an actor run's episode time by its
 skeleton's says what our own layers add, under whatever load the machine has at that moment
-(DESIGN §8).
+(docs/DESIGN.md §8).
 
 Payload sizes are the real encoded messages with representative bodies. Agreement vectors are
 sparse and fill up as rounds mix the neighbours' counters in: round k of module m carries
