@@ -286,6 +286,7 @@ def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_pat
     assert (tmp_path / "compare-learners.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.procs
 @pytest.mark.timeout(400)
 def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_in_process(tmp_path):
     plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
