@@ -17,14 +17,25 @@ __all__ = ["experiment", "register"]
 
 def experiment(name: str, *, scale: str = "quick", trials: int | None = None, out: str | None = None,
                procs: int | None = None, seed: int = 0, alpha: float | None = None, report_only: bool = False,
-               quiet: bool = False) -> int:
-    """Plan, run what is not finished yet (unless ``report_only``), and write the report; return 0."""
+               retest_steps: list[int] | None = None, quiet: bool = False) -> int:
+    """Plan, run what is not finished yet (unless ``report_only``), and write the report; return 0.
+
+    With ``retest_steps`` nothing learns: the finished trials' stored policies are tested again at
+    those horizons and the report gains their columns."""
     from tqdm import tqdm
 
-    from srmr_actors.experiments import plan_experiment, run_experiment, write_report
+    from srmr_actors.experiments import plan_experiment, retest, run_experiment, write_report
 
     out = out or f"results/experiments/{name}-{scale}"
     plan = plan_experiment(name, out=out, scale=scale, trials=trials, seed=seed, alpha=alpha)
+    if retest_steps:
+        todo = len(plan.done) * len(retest_steps)
+        with tqdm(total=todo, unit="test", desc=f"{name} retest", disable=quiet) as bar:
+            ran = retest(plan, retest_steps, procs=procs, progress=bar.update)
+        if not quiet:
+            print(f"re-tested {ran} stored policies x horizons ({', '.join(map(str, retest_steps))} steps) "
+                  f"in {plan.out}/")
+        report_only = True
     pending = plan.pending
     if not quiet:
         print(f"{plan.experiment.name} at scale {plan.scale.name}: {len(plan.conditions)} conditions x "
@@ -61,7 +72,18 @@ def _experiment(args: argparse.Namespace) -> int:
     # ``kill`` ends a run as Ctrl-C does: the pool is stopped and the session's record is closed
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     return experiment(args.name, scale=args.scale, trials=args.trials, out=args.out, procs=args.procs,
-                      seed=args.seed, alpha=args.alpha, report_only=args.report_only, quiet=args.quiet)
+                      seed=args.seed, alpha=args.alpha, report_only=args.report_only, retest_steps=args.retest,
+                      quiet=args.quiet)
+
+
+def _horizons(text: str) -> list[int]:
+    try:
+        steps = [int(t) for t in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give step counts, e.g. 200,500") from None
+    if not steps or min(steps) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: step counts must be positive")
+    return steps
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -79,5 +101,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--procs", type=int, default=None, help="processes (default: one per core)")
     add_flags(p, ("alpha", "seed"))
     p.add_argument("--report-only", action="store_true", help="run nothing; report the finished trials")
+    p.add_argument("--retest", type=_horizons, default=None, metavar="T[,T...]",
+                   help="learn nothing: test the finished trials' stored policies again for T timesteps each "
+                        "(same test seeds) and report those horizons too")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     p.set_defaults(func=_experiment)

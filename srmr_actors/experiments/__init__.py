@@ -16,7 +16,7 @@ from .base import (
     mean_se,
 )
 from .registry import EXPERIMENT_MODULES, experiment_names, get_experiment
-from .runner import Plan, plan_experiment, run_experiment, run_trial, wall_time, write_report
+from .runner import Plan, plan_experiment, retest, run_experiment, run_trial, wall_time, write_report
 
 __all__ = [
     "EXPERIMENT_MODULES",
@@ -36,6 +36,7 @@ __all__ = [
     "get_experiment",
     "mean_se",
     "plan_experiment",
+    "retest",
     "run_experiment",
     "run_trial",
     "wall_time",

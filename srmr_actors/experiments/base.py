@@ -25,6 +25,7 @@ __all__ = [
     "Prespec",
     "Records",
     "Report",
+    "Retest",
     "Scale",
     "Table",
     "Trial",
@@ -132,6 +133,28 @@ class Trial:
 
 
 @dataclass(frozen=True)
+class Retest:
+    """A stored policy tested again at another horizon T, with the trial's test seed: no retraining."""
+
+    steps: int
+    test_seed: int
+    test_runs: int
+    n_stuck: int
+    stuck: list[bool]
+    displacement: list[float]
+    displacement_mean: float
+    code: str
+    finished: str
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> Retest:
+        return cls(**{f.name: data[f.name] for f in fields(cls)})
+
+
+@dataclass(frozen=True)
 class TrialRecord:
     """A finished trial, as its JSON file holds it."""
 
@@ -161,6 +184,8 @@ class TrialRecord:
     """UTC time the trial finished (ISO 8601)."""
     code: str = ""
     """The code that ran it (``code_version()``); empty in records written before it was kept."""
+    horizons: Mapping[int, Retest] = field(default_factory=dict, compare=False)
+    """Re-tests of the stored policy at other horizons T (read from their own files, never written here)."""
 
     @property
     def seed(self) -> int:
@@ -171,12 +196,14 @@ class TrialRecord:
                                               "test_runs", "curve_points", "prespec")}
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        del out["horizons"]
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> TrialRecord:
         names = set(cls.__dataclass_fields__)
-        required = {f.name for f in fields(cls) if f.default is MISSING}  # fields with defaults came later
+        required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}  # later fields have defaults
         missing = required - set(data)
         if missing:
             raise ValueError(f"trial record lacks {sorted(missing)}")

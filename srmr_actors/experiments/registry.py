@@ -18,6 +18,7 @@ EXPERIMENT_MODULES: dict[str, str] = {
     "scaffolding": "srmr_actors.experiments.scaffolding",
     "aspect-ratio": "srmr_actors.experiments.aspect_ratio",
     "compare-learners": "srmr_actors.experiments.compare_learners",
+    "stuck-alpha": "srmr_actors.experiments.stuck_alpha",
 }
 
 

@@ -6,6 +6,7 @@ Layout of an experiment's directory::
     sessions.json             one entry per invocation that ran trials: start, wall time, procs, trials run
     <condition>/trial-007.npz the learned policy (written first)
     <condition>/trial-007.json the trial's record (written last, atomically: its presence means finished)
+    <condition>/trial-007.T500.json   a re-test of the stored policy at another horizon (``retest``)
     trials.csv, curves.csv    every finished trial, and its downsampled learning curve
     <table>.csv, <figure>.png, summary.json, report.md   the report over the finished trials
 
@@ -20,7 +21,7 @@ import os
 import platform
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -31,7 +32,7 @@ from ..engine import train
 from ..evaluate import evaluate_policy
 from ..files import write_atomic, write_csv, write_json
 from ..launcher import learn_over_zenoh
-from ..policy import save_policy
+from ..policy import load_policy, save_policy
 from ..provenance import code_version
 from ..trials import pool_map
 from .base import (
@@ -41,6 +42,7 @@ from .base import (
     Condition,
     Experiment,
     Report,
+    Retest,
     Scale,
     Trial,
     TrialRecord,
@@ -48,7 +50,8 @@ from .base import (
 from .prespecified import prespecified_policy
 from .registry import get_experiment
 
-__all__ = ["Plan", "downsample", "plan_experiment", "run_experiment", "run_trial", "wall_time", "write_report"]
+__all__ = ["Plan", "downsample", "plan_experiment", "retest", "run_experiment", "run_trial", "wall_time",
+           "write_report"]
 
 
 @dataclass(frozen=True)
@@ -154,7 +157,24 @@ def _load_record(out: Path, trial: Trial) -> TrialRecord | None:
         changed = sorted(k for k in wanted if record.identity().get(k) != wanted[k])
         raise ValueError(f"{path} holds a trial of another setup (differs in {', '.join(changed)}); "
                          f"give another --out, or remove that directory to start over")
-    return record
+    return replace(record, horizons=_load_retests(out, trial))
+
+
+def _retest_path(out: Path, trial: Trial, steps: int) -> Path:
+    return out / trial.condition.key / f"{trial.stem}.T{steps}.json"
+
+
+def _load_retests(out: Path, trial: Trial) -> dict[int, Retest]:
+    """The trial's stored re-tests by horizon; one of another test seed or count is ignored."""
+    found = {}
+    for path in sorted((out / trial.condition.key).glob(f"{trial.stem}.T*.json")):
+        try:
+            r = Retest.from_dict(json.loads(path.read_text()))
+        except (KeyError, TypeError, ValueError):
+            continue
+        if (r.test_seed, r.test_runs) == (trial.test_seed, trial.test_runs) and path == _retest_path(out, trial, r.steps):
+            found[r.steps] = r
+    return found
 
 
 def downsample(rewards: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
@@ -193,6 +213,40 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
     save_policy(path.with_suffix(".npz"), result.theta, cfg)
     write_json(path, record.to_dict())
     return record
+
+
+def _retest_one(trial: Trial, out: str, steps: int, progress: Callable[[int], None]) -> Retest:
+    """Test the trial's stored policy for ``steps`` timesteps with its own test seed; write the result."""
+    path = _retest_path(Path(out), trial, steps)
+    theta, cfg = load_policy(path.parent / f"{trial.stem}.npz")
+    test = evaluate_policy(theta, cfg, runs=trial.test_runs, steps=steps, seed=trial.test_seed)
+    result = Retest(steps=steps, test_seed=trial.test_seed, test_runs=trial.test_runs, n_stuck=test.n_stuck,
+                    stuck=[bool(s) for s in test.stuck], displacement=[float(d) for d in test.displacement],
+                    displacement_mean=test.mean, code=code_version(),
+                    finished=datetime.now(UTC).isoformat(timespec="seconds"))
+    write_json(path, result.to_dict())
+    progress(1)
+    return result
+
+
+def retest(plan: Plan, horizons: list[int], *, procs: int | None = None,
+           progress: Callable[[int], None] | None = None) -> int:
+    """Test every finished trial's stored policy again at each horizon T (same test seed, no retraining).
+
+    A re-test already stored is not run again; returns how many ran. At the training horizon the
+    re-test reproduces the record's own test (the same seed and policy), so that one is skipped."""
+    if any(t < 1 for t in horizons):
+        raise ValueError(f"retest horizons {horizons}: need positive step counts")
+    todo = [(t, str(plan.out), steps) for t in plan.trials if (t.condition.key, t.index) in plan.done
+            for steps in horizons if steps != t.config.steps and steps not in plan.done[(t.condition.key, t.index)].horizons]
+    notify = progress or (lambda n: None)
+    procs = max(1, min(procs or os.cpu_count() or 1, len(todo) or 1))
+    if procs == 1:
+        for args in todo:
+            _retest_one(*args, notify)
+    elif todo:
+        pool_map(_retest_one, todo, procs=procs, progress=notify, on_result=lambda r: None)
+    return len(todo)
 
 
 def _on_actors(trial: Trial) -> bool:

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from ..config import RunConfig
 from ..evaluate import evaluate_gait
-from .base import TEST_SEED_OFFSET, TrialRecord, mean_se
+from .base import TEST_SEED_OFFSET, Records, TrialRecord, mean_se
 
-__all__ = ["curve_runs", "gait_reference", "short", "stuck_stats"]
+__all__ = ["curve_runs", "gait_reference", "horizon_columns", "short", "stuck_stats"]
 
 
 def curve_runs(records: Sequence[TrialRecord]) -> tuple[np.ndarray, np.ndarray]:
@@ -48,3 +48,18 @@ def short(label: str, width: int = 18) -> str:
         else:
             line = f"{line} {w}".strip()
     return "\n".join([*lines, line])
+
+
+def horizon_columns(records: Records, steps: int, runs: int) -> tuple[Callable[[Sequence[TrialRecord]], list[list[int]]],
+                                                                      tuple[str, ...]]:
+    """Stuck counts per test horizon: the training horizon, then every longer one a retest has stored.
+
+    Returns (records -> one list of stuck counts per horizon, column headers); a record not yet
+    retested at a horizon is left out of that horizon's list."""
+    longer = sorted({t for recs in records.values() for r in recs for t in r.horizons if t != steps})
+
+    def counts(recs: Sequence[TrialRecord]) -> list[list[int]]:
+        return [[r.n_stuck for r in recs]] + [[r.horizons[t].n_stuck for r in recs if t in r.horizons]
+                                               for t in longer]
+
+    return counts, tuple(f"stuck / {runs}, T = {t}" for t in (steps, *longer))
