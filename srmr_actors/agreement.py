@@ -97,27 +97,40 @@ def mix(X, self_row, nbr_rows, w_self, w, out) -> None:
 
 
 @njit(cache=True)
-def agree_sync(X, indptr, indices, pos, alg, rounds, Y, w) -> np.ndarray:
+def agree_sync(X, indptr, indices, pos, alg, rounds, Y, w, first_round=0, eps=0.0, used=None) -> np.ndarray:
     """K synchronous rounds on the rows of X (one row per module); returns the buffer holding the result.
 
-    X and Y are equal-shaped work buffers; w has room for the largest degree. For ``exact``
-    every row becomes the column mean, summed by ascending module id.
+    X and Y are equal-shaped work buffers; w has room for the largest degree. For ``exact`` every
+    row becomes the column mean, summed by ascending module id. Round k uses pairwise matching
+    first_round + k. With eps > 0 a module stops once a round moves its reward estimate (column 0;
+    push-sum: column 0 over the weight, the last column) by less than eps: its neighbours keep the
+    last value it sent, as the actors' neighbours do after the round deadline. ``used[0]`` (if
+    given) gets the rounds run.
     """
-    n = X.shape[0]
+    n, m = X.shape
     if alg == EXACT:
-        for m in range(X.shape[1]):
+        for c in range(m):
             s = 0.0
             for i in range(n):
-                s += X[i, m]
+                s += X[i, c]
             mean = s / n
             for i in range(n):
-                X[i, m] = mean
+                X[i, c] = mean
+        if used is not None:
+            used[0] = 1
         return X
     nb_deg = np.empty(4, dtype=np.int64)
     nb_x = np.empty(4, dtype=np.int64)
     nb_y = np.empty(4, dtype=np.int64)
+    stopped = np.zeros(n, dtype=np.bool_)
+    final = np.empty((n if eps > 0 else 0, m))
+    n_stopped = 0
+    ran = 0
     for k in range(rounds):
         for i in range(n):
+            if stopped[i]:
+                Y[i] = X[i]
+                continue
             lo, hi = indptr[i], indptr[i + 1]
             d = hi - lo
             for s in range(d):
@@ -127,11 +140,32 @@ def agree_sync(X, indptr, indices, pos, alg, rounds, Y, w) -> np.ndarray:
                 nb_y[s] = pos[j, 1]
             partner = -1
             if alg == PAIRWISE:
-                partner = pairwise_partner(k, pos[i, 0], pos[i, 1], nb_x[:d], nb_y[:d])
+                partner = pairwise_partner(first_round + k, pos[i, 0], pos[i, 1], nb_x[:d], nb_y[:d])
             w_self = mixing_weights(alg, d, nb_deg[:d], partner, w)
             mix(X, i, indices[lo:hi], w_self, w, Y[i])
+        ran += 1
+        if eps > 0:
+            for i in range(n):
+                if not stopped[i] and abs(_estimate(Y[i], alg) - _estimate(X[i], alg)) < eps:
+                    stopped[i] = True
+                    n_stopped += 1
+                    final[i] = Y[i]
+                    Y[i] = X[i]  # what its neighbours go on seeing
         X, Y = Y, X
+        if n_stopped == n:
+            break
+    for i in range(n):
+        if stopped[i]:
+            X[i] = final[i]
+    if used is not None:
+        used[0] = ran
     return X
+
+
+@njit(cache=True)
+def _estimate(row, alg) -> float:
+    """A module's reward estimate from its agreement vector: column 0, over the weight for push-sum."""
+    return row[0] / row[row.shape[0] - 1] if alg == PUSH_SUM else row[0]
 
 
 def neighbor_csr(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

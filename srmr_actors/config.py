@@ -10,12 +10,18 @@ from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
 from .agreement import ALGORITHMS
 
-__all__ = ["RunConfig", "LEARNERS", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
+__all__ = ["RunConfig", "LEARNERS", "THETA_MIXERS", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ACTIVATIONS = ("sequential", "snapshot", "free")
 MODES = ("sync", "async")
 ALPHA_SCHEDULES = ("const", "inv")
+#: the learners whose modules mix theta with their neighbours after each update (DESIGN §3)
+THETA_MIXERS = ("agree-reward", "agree-all")
+#: theta rounds per episode of a theta-mixing learner unless the config says otherwise
+THETA_ROUNDS_DEFAULT = 1
+#: what a stored config that lacks a field ran with (the field came later; its default may differ)
+_BEFORE_FIELD = {"theta_rounds": 0}
 
 
 @dataclass(frozen=True)
@@ -34,6 +40,9 @@ class RunConfig:
     """Agreement algorithm for the agree-* learners (DESIGN §4)."""
     rounds: int = 10
     """Agreement rounds K per episode."""
+    theta_rounds: int | None = None
+    """theta mixing: agreement rounds M on theta after each update (agree-reward, agree-all); None: the
+    learner's default (THETA_ROUNDS_DEFAULT for those two, 0 for the others)."""
     mode: str = "sync"
     """Agreement mode: sync (round barrier) or async."""
     staleness: int = 2
@@ -71,6 +80,13 @@ class RunConfig:
         need(self.learner in LEARNERS, f"learner {self.learner!r}: use one of {', '.join(LEARNERS)}")
         need(self.agreement in ALGORITHMS, f"agreement {self.agreement!r}: use one of {', '.join(ALGORITHMS)}")
         need(self.rounds >= 0, f"rounds {self.rounds}: need 0 or more")
+        if self.theta_rounds is None:
+            object.__setattr__(self, "theta_rounds", THETA_ROUNDS_DEFAULT if self.learner in THETA_MIXERS else 0)
+        need(isinstance(self.theta_rounds, int) and self.theta_rounds >= 0,
+             f"theta rounds {self.theta_rounds}: need 0 or more")
+        need(self.theta_rounds == 0 or self.learner in THETA_MIXERS,
+             f"theta rounds {self.theta_rounds}: theta mixing is for {' and '.join(THETA_MIXERS)}, "
+             f"not {self.learner}")
         need(self.mode in MODES, f"mode {self.mode!r}: use sync or async")
         need(self.staleness >= 0, f"staleness {self.staleness}: need 0 or more rounds")
         need(self.agree_time >= 0 and self.agree_eps >= 0, "agree time budget and epsilon must be 0 or more")
@@ -122,6 +138,9 @@ class RunConfig:
         return self.alpha
 
     def replace(self, **changes: object) -> "RunConfig":
+        """A copy with ``changes``; a new learner brings its own default theta rounds unless they are given."""
+        if changes.get("learner", self.learner) != self.learner:
+            changes.setdefault("theta_rounds", None)
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -132,8 +151,9 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
+        """A stored config; a field it lacks takes the value runs had before the field existed."""
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"config has unknown fields {sorted(unknown)}")
-        return cls(**data)
+        return cls(**{**_BEFORE_FIELD, **data})

@@ -23,7 +23,7 @@ from world.lattice import rule_code, support_code
 
 from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code
 from .config import RunConfig
-from .gaps import agreed_step, decide, exp_table, gaps_update
+from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
 from .streams import module_rng, world_rng
 
 __all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board"]
@@ -46,6 +46,10 @@ class TrainResult:
     """max_i |R_i - mean R| of the agreed reward per episode (0 without agreement)."""
     n_modules: np.ndarray
     """Module count per episode (changes with growth)."""
+    agree_rounds: np.ndarray
+    """Rounds of reward/counter agreement run per episode (fewer than K when stopped at epsilon)."""
+    final_pos: np.ndarray
+    """(N, 2) module positions at the end of the last episode: the lattice its agreement ran on."""
 
 
 @dataclass
@@ -150,23 +154,49 @@ def _csr_from_grid(grid, ox, oy, pos):
 
 
 @njit(cache=True)
-def _agree(X, grid, ox, oy, pos, alg, rounds):
+def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used):
     """Agree on the rows of X. Push-sum carries a weight as an extra last column and estimates s / w."""
     n, m = X.shape
-    indptr, indices = _csr_from_grid(grid, ox, oy, pos)
     if alg != PUSH_SUM:
-        return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4))
+        return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4), first_round, eps, used)
     Xw = np.empty((n, m + 1))
     for i in range(n):
         for k in range(m):
             Xw[i, k] = X[i, k]
         Xw[i, m] = 1.0
-    out = agree_sync(Xw, indptr, indices, pos, alg, rounds, np.empty((n, m + 1)), np.empty(4))
+    out = agree_sync(Xw, indptr, indices, pos, alg, rounds, np.empty((n, m + 1)), np.empty(4), first_round, eps, used)
     est = np.empty((n, m))
     for i in range(n):
         for k in range(m):
             est[i, k] = out[i, k] / out[i, m]
     return est
+
+
+@njit(cache=True)
+def mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, rounds, first_round) -> None:
+    """theta mixing (DESIGN §3): ``rounds`` agreement rounds on the modules' theta tables, over the rows
+    some module has changed (``dirty``; the others are still equal everywhere), frozen rows left alone."""
+    n, n_obs, n_act = theta.shape
+    rows = np.empty(n_obs, dtype=np.int64)
+    nr = 0
+    for o in range(n_obs):
+        if dirty[o] and not frozen[o]:
+            rows[nr] = o
+            nr += 1
+    if nr == 0 or rounds == 0:
+        return
+    X = np.empty((n, nr * n_act))
+    for i in range(n):
+        for u in range(nr):
+            for a in range(n_act):
+                X[i, u * n_act + a] = theta[i, rows[u], a]
+    est = _agree(X, indptr, indices, pos, alg, rounds, first_round, 0.0, np.zeros(1, dtype=np.int64))
+    for i in range(n):
+        for u in range(nr):
+            o = rows[u]
+            for a in range(n_act):
+                theta[i, o, a] = est[i, u * n_act + a]
+            refresh_exp(theta[i, o], expt[i, o])
 
 
 @njit(cache=True)
@@ -219,8 +249,13 @@ def _play(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, presc
 
 
 @njit(cache=True)
-def _learn(learner, theta, expt, frozen, counters, r, alpha, grid, ox, oy, pos, alg, rounds, n_hat, e_hat) -> float:
-    """The end-of-episode GAPS update of each learner (DESIGN §3); returns the reward agreement error."""
+def _learn(learner, theta, expt, frozen, counters, r, alpha, grid, ox, oy, pos, agreement, n_hat, e_hat,
+           episode) -> tuple[float, int]:
+    """The end-of-episode GAPS update of each learner (DESIGN §3), then theta mixing if asked.
+
+    ``agreement`` is (algorithm, rounds K, epsilon, theta rounds M, dirty rows); returns the reward
+    agreement error and the rounds agreement ran."""
+    alg, rounds, eps, theta_rounds, dirty = agreement
     n_oa, e_oa, visited, rows, n_rows = counters
     n = r.shape[0]
     mean_r = 0.0
@@ -229,45 +264,50 @@ def _learn(learner, theta, expt, frozen, counters, r, alpha, grid, ox, oy, pos, 
     mean_r /= n
     if learner == CENTRALIZED:
         gaps_update(theta[0], expt[0], n_oa[0], e_oa[0], rows[0], n_rows[0], alpha * mean_r, frozen)
-        return 0.0
+        return 0.0, 0
     if learner == LOCAL:
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * r[i], frozen)
-        return 0.0
+        return 0.0, 0
+    indptr, indices = _csr_from_grid(grid, ox, oy, pos)
+    used = np.zeros(1, dtype=np.int64)
     if learner == AGREE_REWARD:
         X = np.empty((n, 1))
         for i in range(n):
             X[i, 0] = r[i]
-        est = _agree(X, grid, ox, oy, pos, alg, rounds)
+        est = _agree(X, indptr, indices, pos, alg, rounds, 0, eps, used)
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * est[i, 0], frozen)
-        return _max_error(est, mean_r)
-    # agree-all: reward and both counter tables, on the union of visited rows
-    union = np.zeros(theta.shape[1], dtype=np.bool_)
-    for i in range(n):
-        for k in range(n_rows[i]):
-            union[rows[i, k]] = True
-    urows = np.empty(theta.shape[1], dtype=np.int64)
-    nu = 0
-    for o in range(theta.shape[1]):
-        if union[o]:
-            urows[nu] = o
-            nu += 1
-    X = np.empty((n, 1 + 2 * nu * 9))
-    for i in range(n):
-        X[i, 0] = r[i]
-        for u in range(nu):
-            for a in range(9):
-                X[i, 1 + u * 9 + a] = n_oa[i, urows[u], a]
-                X[i, 1 + (nu + u) * 9 + a] = e_oa[i, urows[u], a]
-    est = _agree(X, grid, ox, oy, pos, alg, rounds)
-    for i in range(n):
-        for u in range(nu):
-            for a in range(9):
-                n_hat[urows[u], a] = est[i, 1 + u * 9 + a]
-                e_hat[urows[u], a] = est[i, 1 + (nu + u) * 9 + a]
-        gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, 0], n), frozen)
-    return _max_error(est, mean_r)
+            for k in range(n_rows[i]):
+                dirty[rows[i, k]] = True
+    else:  # agree-all: reward and both counter tables, on the union of visited rows
+        union = np.zeros(theta.shape[1], dtype=np.bool_)
+        for i in range(n):
+            for k in range(n_rows[i]):
+                union[rows[i, k]] = True
+        urows = np.empty(theta.shape[1], dtype=np.int64)
+        nu = 0
+        for o in range(theta.shape[1]):
+            if union[o]:
+                urows[nu] = o
+                nu += 1
+                dirty[o] = True
+        X = np.empty((n, 1 + 2 * nu * 9))
+        for i in range(n):
+            X[i, 0] = r[i]
+            for u in range(nu):
+                for a in range(9):
+                    X[i, 1 + u * 9 + a] = n_oa[i, urows[u], a]
+                    X[i, 1 + (nu + u) * 9 + a] = e_oa[i, urows[u], a]
+        est = _agree(X, indptr, indices, pos, alg, rounds, 0, eps, used)
+        for i in range(n):
+            for u in range(nu):
+                for a in range(9):
+                    n_hat[urows[u], a] = est[i, 1 + u * 9 + a]
+                    e_hat[urows[u], a] = est[i, 1 + (nu + u) * 9 + a]
+            gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, 0], n), frozen)
+    mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, theta_rounds, episode * theta_rounds)
+    return _max_error(est, mean_r), used[0]
 
 
 @njit(cache=True)
@@ -285,8 +325,9 @@ def _clear(counters) -> None:
 
 @njit(cache=True)
 def run_block(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, frozen, learner, prescreen, support, rule,
-              alphas, u_world, u_mod, alg, rounds, rewards_out, agree_err_out):
-    """Run len(alphas) episodes, learning after each; u_world and u_mod (B, T, N) are the draws."""
+              alphas, u_world, u_mod, agreement, episode0, rewards_out, agree_err_out, rounds_out):
+    """Run len(alphas) episodes (numbered from episode0), learning after each; u_world and u_mod (B, T, N)
+    are the draws; ``agreement`` as ``_learn`` takes it."""
     n = pos.shape[0]
     groups, n_obs = theta.shape[0], theta.shape[1]
     counters = (np.zeros_like(theta), np.zeros_like(theta), np.zeros((groups, n_obs), dtype=np.bool_),
@@ -303,8 +344,8 @@ def run_block(grid, ox, oy, pos, init, queue, mark, label, stamp, theta, expt, f
             r[i] = pos[i, 0] - init[i, 0]
             total += r[i]
         rewards_out[b] = total / n
-        agree_err_out[b] = _learn(learner, theta, expt, frozen, counters, r, alphas[b], grid, ox, oy, pos, alg,
-                                  rounds, n_hat, e_hat)
+        agree_err_out[b], rounds_out[b] = _learn(learner, theta, expt, frozen, counters, r, alphas[b], grid, ox, oy,
+                                                 pos, agreement, n_hat, e_hat, episode0 + b)
         _clear(counters)
 
 
@@ -351,12 +392,15 @@ def train(
     rewards = np.empty(cfg.episodes)
     errors = np.empty(cfg.episodes)
     counts = np.empty(cfg.episodes, dtype=np.int64)
+    rounds_run = np.zeros(cfg.episodes, dtype=np.int64)
+    dirty = np.zeros(cfg.n_obs, np.bool_)  # rows some module has changed: theta mixing runs over these
     done = 0
     for shape, episodes in stages:
         n = shape.n
         mrngs.extend(module_rng(cfg.seed, i) for i in range(len(mrngs), n))
         if learner != CENTRALIZED:
             theta = grow_theta(theta, n)
+            dirty |= (theta != theta[:1]).any(axis=(0, 2))  # newcomers start from the mean: rows may differ
         expt = exp_table(theta)
         board = make_board(shape, cfg.steps)
         per_block = max(1, min(episodes, 2000, _DRAWS_PER_BLOCK // (2 * n * cfg.steps)))
@@ -368,13 +412,14 @@ def train(
             alphas = np.array([cfg.alpha_at(e) for e in range(done, done + b)])
             run_block(board.grid, board.ox, board.oy, board.pos, board.init, board.queue, board.mark,
                       board.label, board.stamp, theta, expt, frozen, learner, cfg.prescreen, support_code(cfg.support),
-                      rule_code(cfg.support_rule), alphas, u_world, u_mod, alg, cfg.rounds,
-                      rewards[done:done + b], errors[done:done + b])
+                      rule_code(cfg.support_rule), alphas, u_world, u_mod,
+                      (alg, cfg.rounds, cfg.agree_eps, cfg.theta_rounds, dirty), done,
+                      rewards[done:done + b], errors[done:done + b], rounds_run[done:done + b])
             counts[done:done + b] = n
             done += b
             if progress is not None:
                 progress(b)
-    return TrainResult(cfg, theta, rewards, errors, counts)
+    return TrainResult(cfg, theta, rewards, errors, counts, rounds_run, board.pos.copy())
 
 
-__all__ += ["run_block", "initial_theta", "grow_theta", "EXACT"]
+__all__ += ["run_block", "mix_theta", "initial_theta", "grow_theta", "EXACT"]

@@ -64,10 +64,11 @@ def _router(args: argparse.Namespace) -> int:
     return 0
 
 
-_ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "mode", "staleness", "agree_time",
+_ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "mode", "staleness",
+              "agree_time",
               "agree_eps", "activation", "alpha",
               "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "seed")
-_RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01)
+_RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01, theta_rounds=0)
 
 
 def _actor_job(sub: argparse._SubParsersAction, name: str, help: str,
@@ -88,7 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("learn", help="learn in the in-process engine and write a results directory")
-    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "alpha", "alpha_schedule",
+    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "agree_eps", "alpha",
+                  "alpha_schedule",
                   "alpha_tau", "prescreen", "support", "support_rule", "growth", "seed"))
     p.add_argument("--trials", type=int, default=1, help="independent trials, seeds seed..seed+N-1 (default: 1)")
     p.add_argument("--procs", type=int, default=None, help="processes for the trials (default: one per core)")

@@ -7,7 +7,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from srmr_actors.agreement import ALGORITHMS
-from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, RunConfig
+from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, THETA_ROUNDS_DEFAULT, RunConfig
 from srmr_actors.options import ON_DEATH, ActorOptions
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
@@ -33,6 +33,8 @@ _FLAGS: dict[str, dict] = {
     "learner": dict(choices=LEARNERS, help="GAPS variant"),
     "agreement": dict(choices=list(ALGORITHMS), metavar="ALG", help=f"agreement algorithm: {', '.join(ALGORITHMS)}"),
     "rounds": dict(type=int, metavar="K", help="agreement rounds per episode"),
+    "theta_rounds": dict(type=int, metavar="M", help="theta mixing: agreement rounds on theta after each update "
+                         f"(agree-reward, agree-all; default: {THETA_ROUNDS_DEFAULT} for those, 0 for the others)"),
     "mode": dict(choices=MODES, help="agreement mode"),
     "staleness": dict(type=int, metavar="S", help="async agreement: rounds a neighbour value may lag"),
     "agree_time": dict(type=float, metavar="S", help="agreement time budget in seconds (0: none)"),
@@ -52,11 +54,11 @@ RUN_FLAGS = tuple(_FLAGS)
 
 def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAGS, **defaults: object) -> None:
     """Add the named config flags; defaults come from RunConfig unless a command overrides them."""
-    base = RunConfig()
     for name in names:
         spec = dict(_FLAGS[name])
-        default = defaults.get(name, getattr(base, name))
-        spec["help"] = f"{spec['help']} (default: {default if not isinstance(default, str) or default else '-'})"
+        default = defaults.get(name, _FIELD_DOCS[name].default)
+        if default is not None:  # None: the help says what the default depends on
+            spec["help"] = f"{spec['help']} (default: {default if not isinstance(default, str) or default else '-'})"
         parser.add_argument("--" + name.replace("_", "-"), dest=name, default=default, **spec)
 
 

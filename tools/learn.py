@@ -27,6 +27,7 @@ def write_result(out: Path, result: TrainResult) -> None:
         "episode": np.arange(1, len(result.rewards) + 1),
         "reward": result.rewards,
         "agree_error": result.agree_error,
+        "agree_rounds": result.agree_rounds,
         "modules": result.n_modules,
     })
     save_policy(out / "policy.npz", result.theta, cfg)

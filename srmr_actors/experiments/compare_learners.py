@@ -15,23 +15,37 @@ from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, 
 from .figures import CurvePanel, curves_png
 from .summaries import curve_runs, gait_reference, stuck_stats
 
-__all__ = ["EXPERIMENT", "ZENOH_EPISODES", "ZENOH_DELAY"]
+__all__ = ["EXPERIMENT", "ZENOH_EPISODES", "ZENOH_DELAY", "NEIGHBORS_EPS", "NEIGHBORS_MAX_ROUNDS", "THETA_ROUNDS"]
 
 #: episodes of the run over Zenoh, at most (the scale's episodes if fewer)
 ZENOH_EPISODES = 150
 #: the delay the shim puts on every agreement message of that run
 ZENOH_DELAY = "exp:1ms"
+#: the thesis' agreement rule, run until a round moves the reward estimate by less than this ...
+NEIGHBORS_EPS = 0.01
+#: ... or for at most this many rounds
+NEIGHBORS_MAX_ROUNDS = 100
+#: theta rounds of the theta-mixing condition (the best of the short study in AGREEMENT.md)
+THETA_ROUNDS = 1
 
 
 def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
     cfg = base.replace(shape="5x3", prescreen=True, support="off", agreement="metropolis", rounds=10)
+    agree_all = cfg.replace(learner="agree-all", theta_rounds=0)
     conds = [Condition("centralized", "centralized", cfg.replace(learner="centralized")),
              Condition("local", "local", cfg.replace(learner="local")),
-             Condition("agree-reward", "agree-reward (metropolis, K=10)", cfg.replace(learner="agree-reward")),
-             Condition("agree-all", "agree-all (metropolis, K=10)", cfg.replace(learner="agree-all")),
-             Condition("agree-all-k30", "agree-all (metropolis, K=30)", cfg.replace(learner="agree-all", rounds=30))]
-    zenoh = cfg.replace(learner="agree-all", agreement="push-sum", mode="async", rounds=10,
-                        episodes=min(scale.episodes, ZENOH_EPISODES))
+             Condition("agree-reward", "agree-reward (metropolis, K=10)",
+                       cfg.replace(learner="agree-reward", theta_rounds=0)),
+             Condition("agree-all", "agree-all (metropolis, K=10)", agree_all),
+             Condition("agree-all-k30", "agree-all (metropolis, K=30)", agree_all.replace(rounds=30)),
+             Condition("agree-all-neighbors-eps", f"agree-all (neighbors, stopped at ε={NEIGHBORS_EPS:g}, "
+                                                  f"K≤{NEIGHBORS_MAX_ROUNDS})",
+                       agree_all.replace(agreement="neighbors", agree_eps=NEIGHBORS_EPS, rounds=NEIGHBORS_MAX_ROUNDS)),
+             Condition(f"agree-all-theta{THETA_ROUNDS}", f"agree-all (metropolis, K=10, θ mixing M={THETA_ROUNDS})",
+                       agree_all.replace(theta_rounds=THETA_ROUNDS)),
+             Condition("agree-all-alpha3", "agree-all (metropolis, K=10, α/3: step-size control)",
+                       agree_all.replace(alpha=agree_all.alpha / 3))]
+    zenoh = agree_all.replace(agreement="push-sum", mode="async", episodes=min(scale.episodes, ZENOH_EPISODES))
     conds.append(Condition("zenoh-async", f"agree-all over Zenoh (async push-sum, K=10, delay {ZENOH_DELAY})",
                            zenoh, tags={"engine": "actors", "delay": ZENOH_DELAY}))
     return conds
