@@ -24,6 +24,9 @@ class Evaluation:
     displacement: np.ndarray
     stuck: np.ndarray
     last: Rollout
+    policy_tv: float = float("nan")
+    """Between-module policy distance: at each test decision, the total-variation distance between two
+    modules' action distributions there, mean over module pairs and decisions (nan for one shared table)."""
 
     @property
     def mean(self) -> float:
@@ -43,20 +46,32 @@ class Evaluation:
                 f"stuck {self.n_stuck}/{len(self.stuck)}")
 
 
-def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Generator]) -> Callable:
-    """Sample as learned: module i uses its own row table (or the shared one) and its own stream."""
+def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Generator],
+                   spread: list[float] | None = None) -> Callable:
+    """Sample as learned: module i uses its own row table (or the shared one) and its own stream.
+
+    With ``spread``, every decision also appends the mean pairwise total-variation distance between
+    the modules' action distributions at that observation and mask (per-module tables only)."""
     expt = exp_table(theta)
     probs = np.empty(9)
     all_legal = np.ones(9, dtype=np.bool_)
+    pairs = np.triu_indices(theta.shape[0], 1)
 
     def choose(i: int, obs: int, mask: np.ndarray) -> int:
         g = 0 if theta.shape[0] == 1 else i
-        return int(decide(theta, expt, g, obs, mask if prescreen else all_legal, rngs[i].random(), probs))
+        used = mask if prescreen else all_legal
+        if spread is not None and theta.shape[0] > 1:
+            logits = np.where(used, theta[:, obs], -np.inf)
+            p = np.exp(logits - logits.max(axis=1, keepdims=True))
+            p /= p.sum(axis=1, keepdims=True)
+            spread.append(float(0.5 * np.abs(p[pairs[0]] - p[pairs[1]]).sum(axis=1).mean()))
+        return int(decide(theta, expt, g, obs, used, rngs[i].random(), probs))
 
     return choose
 
 
-def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int) -> Evaluation:
+def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int,
+          spread: list[float] | None = None) -> Evaluation:
     disp, stuck = [], []
     last = None
     wrng = world_rng(seed)
@@ -67,7 +82,7 @@ def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps
         last = rollout(lattice, choose, steps, wrng)
         disp.append(last.reward)
         stuck.append(steps > STUCK_WINDOW and last.stuck)  # shorter runs have no last-10-steps window
-    return Evaluation(np.array(disp), np.array(stuck), last)
+    return Evaluation(np.array(disp), np.array(stuck), last, float(np.mean(spread)) if spread else float("nan"))
 
 
 def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps: int | None = None,
@@ -76,8 +91,9 @@ def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps:
     shape = shape or cfg.final_shape
     if theta.shape[0] not in (1, shape.n):
         raise ValueError(f"policy has {theta.shape[0]} tables; shape {shape.name} has {shape.n} modules")
-    return _runs(shape, cfg, lambda rngs: policy_chooser(theta, cfg.prescreen, rngs), runs,
-                 steps or cfg.steps, seed)
+    spread: list[float] = []
+    return _runs(shape, cfg, lambda rngs: policy_chooser(theta, cfg.prescreen, rngs, spread), runs,
+                 steps or cfg.steps, seed, spread)
 
 
 def evaluate_gait(cfg: RunConfig, *, runs: int = 10, steps: int | None = None, seed: int = 0,

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 import types
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from srmr_actors.experiments import (
     Table,
     experiment_names,
     plan_experiment,
+    retest,
     run_experiment,
     write_report,
 )
@@ -121,6 +123,36 @@ def test_a_record_names_the_code_that_ran_it_and_older_records_without_it_still_
     path.write_text(json.dumps(data))
     assert ("5x3", 0) in {(t.condition.key, t.index) for t in plan_experiment("aspect-ratio", out=tmp_path,
                                                                               scale="tiny").pending}
+
+
+def test_the_stored_full_scale_trials_written_before_theta_mixing_still_count_as_done():
+    """Their configs lack theta_rounds: they ran without theta mixing, and the runner must see them as done."""
+    stuck = plan_experiment("stuck-table", out=ROOT / "data" / "stuck-table-full", scale="full", trials=10)
+    assert len(stuck.done) == 180 and stuck.pending == []
+    compare = plan_experiment("compare-learners", out=ROOT / "data" / "compare-learners-full", scale="full", trials=10)
+    old = {"centralized", "local", "agree-reward", "agree-all", "agree-all-k30", "zenoh-async"}
+    assert {k for k, _ in compare.done} >= old
+    assert all((k, i) in compare.done for k in old for i in range(10))
+    assert "theta_rounds" not in json.loads((ROOT / "data" / "compare-learners-full" / "agree-all" /
+                                             "trial-000.json").read_text())["config"]
+    assert all(RunConfig.from_dict(compare.done[(k, 0)].config).theta_rounds == 0 for k in old)
+
+
+def test_a_retest_repeats_the_stored_test_at_the_training_horizon_and_adds_longer_ones(tmp_path):
+    plan = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
+    keys = ("local", "agree-all")
+    run_experiment(replace(plan, trials=tuple(t for t in plan.trials if t.condition.key in keys)), procs=1)
+    plan = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
+    assert retest(plan, [SCALES["tiny"].steps, 30], procs=1) == 4
+    again = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
+    assert retest(again, [SCALES["tiny"].steps, 30], procs=1) == 0
+    for k in keys:
+        r = again.done[(k, 0)]
+        same = r.horizons[r.config["steps"]]
+        assert (same.n_stuck, same.displacement, same.policy_tv) == (r.n_stuck, r.displacement, r.policy_tv)
+        assert r.horizons[30].displacement != r.displacement and 0 < r.tv < 1
+    write_report(again)
+    assert "T = 30" in (tmp_path / "report.md").read_text()
 
 
 def test_trials_of_another_setup_in_the_directory_are_refused_not_overwritten(tmp_path):

@@ -145,13 +145,15 @@ class Retest:
     displacement_mean: float
     code: str
     finished: str
+    policy_tv: float | None = None
+    """Between-module policy distance over the test decisions (``Evaluation.policy_tv``; None: one table)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, data: Mapping) -> Retest:
-        return cls(**{f.name: data[f.name] for f in fields(cls)})
+        return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data or f.default is MISSING})
 
 
 @dataclass(frozen=True)
@@ -184,12 +186,25 @@ class TrialRecord:
     """UTC time the trial finished (ISO 8601)."""
     code: str = ""
     """The code that ran it (``code_version()``); empty in records written before it was kept."""
+    policy_tv: float | None = None
+    """Between-module policy distance over the test decisions (None: one shared table, or a record
+    written before it was kept — a re-test at the training horizon then gives it)."""
+    agree_rounds_mean: float | None = None
+    """Agreement rounds per episode, mean over the episodes (in-process; None before it was kept)."""
     horizons: Mapping[int, Retest] = field(default_factory=dict, compare=False)
     """Re-tests of the stored policy at other horizons T (read from their own files, never written here)."""
 
     @property
     def seed(self) -> int:
         return int(self.config["seed"])
+
+    @property
+    def tv(self) -> float | None:
+        """The between-module policy distance at the training horizon, from the record or its re-test."""
+        if self.policy_tv is not None:
+            return self.policy_tv
+        again = self.horizons.get(int(self.config["steps"]))
+        return again.policy_tv if again is not None else None
 
     def identity(self) -> dict:
         return {k: getattr(self, k) for k in ("version", "experiment", "condition", "index", "config", "test_seed",

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
+from ..config import THETA_MIXERS, RunConfig
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se, mean_se
 from .figures import CurvePanel, curves_png
-from .summaries import curve_runs, gait_reference, stuck_stats
+from .summaries import curve_runs, gait_reference, horizon_columns, stuck_stats
 
 __all__ = ["EXPERIMENT", "ZENOH_EPISODES", "ZENOH_DELAY", "NEIGHBORS_EPS", "NEIGHBORS_MAX_ROUNDS", "THETA_ROUNDS"]
 
@@ -54,21 +54,35 @@ def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
 def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: int) -> Report:
     runs = scale.test_runs
     gait, _ = gait_reference(conds[0].config, runs)
-    rows, summary = [], {"conditions": {}, "reference_gait": gait}
+    horizons, head_h = horizon_columns(records, scale.steps, runs)
+    central = mean_se([r.last_1000_mean for r in records[conds[0].key]])[0]
+    rows, summary = [], {"conditions": {}, "reference_gait": gait, "centralized_reward": central}
     curves = {}
     for c in conds:
         recs = records[c.key]
-        rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se([r.last_1000_mean for r in recs], 2, planned),
-                     fmt_mean_se([r.displacement_mean for r in recs], 2), fmt_mean_se([r.n_stuck for r in recs], 1)))
-        summary["conditions"][c.key] = stuck_stats(recs)
+        reward = [r.last_1000_mean for r in recs]
+        tv = [r.tv for r in recs if r.tv is not None]
+        rounds = [r.agree_rounds_mean if r.agree_rounds_mean is not None else c.config.rounds for r in recs]
+        share = f"{100 * mean_se(reward)[0] / central:.0f} %" if recs and central > 0 else "—"
+        rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se(reward, 2, planned), share,
+                     fmt_mean_se([r.displacement_mean for r in recs], 2),
+                     *(fmt_mean_se(h, 1) for h in horizons(recs)),
+                     fmt_mean_se(tv, 3) if tv else "—",
+                     fmt_mean_se(rounds, 1) if c.config.learner in THETA_MIXERS and recs else "—"))
+        summary["conditions"][c.key] = {**stuck_stats(recs), "policy_tv": tv, "agree_rounds": rounds,
+                                        "share_of_centralized": mean_se(reward)[0] / central if central else None}
         if recs:
             curves[c.label] = curve_runs(recs)
-    table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, test displacement "
-                  f"and stuck test runs out of {runs}",
-                  ("learner", "episodes", "reward, last 1,000 episodes", "test displacement", f"stuck / {runs}"),
+    table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, test displacement, "
+                  f"stuck test runs out of {runs}, and how far apart the modules' policies are",
+                  ("learner", "episodes", "reward, last 1,000 episodes", "of centralized", "test displacement",
+                   *head_h, "policy distance between modules (TV)", "agreement rounds per episode"),
                   tuple(rows), note=f"Mean ± s.e. over {planned} planned trials per learner (seeds from the base "
-                                    f"seed); reference gait {gait:.2f}. The Zenoh run is shorter: the actor engine "
-                                    "plays every turn as a message exchange.")
+                                    f"seed; n= when fewer finished); reference gait {gait:.2f}. Policy distance: at "
+                                    "each test decision, the total-variation distance between two modules' action "
+                                    "distributions there, mean over module pairs and decisions (0: one policy). "
+                                    "The Zenoh run is shorter: the actor engine plays every turn as a message "
+                                    "exchange.")
     fig = Figure("compare-learners", "Learning curves, mean ± s.e. over trials",
                  curves_png([CurvePanel("5x3, pre-screened", curves, reference=gait)],
                             title=f"compare-learners: {scale.episodes:,} episodes in-process, "

@@ -208,11 +208,16 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
         last_1000_mean=float(result.rewards[-min(1000, len(result.rewards)):].mean()),
         curve_episode=[int(e) for e in episodes], curve_reward=[float(r) for r in rewards],
         wall_time_s=time.perf_counter() - start, finished=datetime.now(UTC).isoformat(timespec="seconds"),
-        code=code_version())
+        code=code_version(), policy_tv=_tv(test.policy_tv),
+        agree_rounds_mean=float(result.agree_rounds.mean()) if hasattr(result, "agree_rounds") else None)
     path = _record_path(Path(out), trial)
     save_policy(path.with_suffix(".npz"), result.theta, cfg)
     write_json(path, record.to_dict())
     return record
+
+
+def _tv(value: float) -> float | None:
+    return None if np.isnan(value) else float(value)
 
 
 def _retest_one(trial: Trial, out: str, steps: int, progress: Callable[[int], None]) -> Retest:
@@ -223,7 +228,7 @@ def _retest_one(trial: Trial, out: str, steps: int, progress: Callable[[int], No
     result = Retest(steps=steps, test_seed=trial.test_seed, test_runs=trial.test_runs, n_stuck=test.n_stuck,
                     stuck=[bool(s) for s in test.stuck], displacement=[float(d) for d in test.displacement],
                     displacement_mean=test.mean, code=code_version(),
-                    finished=datetime.now(UTC).isoformat(timespec="seconds"))
+                    finished=datetime.now(UTC).isoformat(timespec="seconds"), policy_tv=_tv(test.policy_tv))
     write_json(path, result.to_dict())
     progress(1)
     return result
@@ -234,11 +239,12 @@ def retest(plan: Plan, horizons: list[int], *, procs: int | None = None,
     """Test every finished trial's stored policy again at each horizon T (same test seed, no retraining).
 
     A re-test already stored is not run again; returns how many ran. At the training horizon the
-    re-test reproduces the record's own test (the same seed and policy), so that one is skipped."""
+    re-test repeats the record's own test (the same seed and policy): a check, and the between-module
+    policy distance for records written before it was kept."""
     if any(t < 1 for t in horizons):
         raise ValueError(f"retest horizons {horizons}: need positive step counts")
     todo = [(t, str(plan.out), steps) for t in plan.trials if (t.condition.key, t.index) in plan.done
-            for steps in horizons if steps != t.config.steps and steps not in plan.done[(t.condition.key, t.index)].horizons]
+            for steps in horizons if steps not in plan.done[(t.condition.key, t.index)].horizons]
     notify = progress or (lambda n: None)
     procs = max(1, min(procs or os.cpu_count() or 1, len(todo) or 1))
     if procs == 1:
