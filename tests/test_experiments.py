@@ -303,7 +303,13 @@ def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_pat
 def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_path):
     plan = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
     keys = [c.key for c in plan.conditions]
-    assert keys == ["centralized", "local", "agree-reward", "agree-all", "agree-all-k30", "zenoh-async"]
+    assert keys == ["centralized", "local", "agree-reward", "agree-all", "agree-all-k30", "agree-all-neighbors-eps",
+                    "agree-all-theta1", "agree-all-alpha3", "zenoh-async"]
+    by = {c.key: c.config for c in plan.conditions}
+    assert by["agree-all-theta1"] == by["agree-all"].replace(theta_rounds=1)
+    assert by["agree-all-alpha3"] == by["agree-all"].replace(alpha=by["agree-all"].alpha / 3)
+    assert by["agree-all-neighbors-eps"].agreement == "neighbors" and by["agree-all-neighbors-eps"].agree_eps > 0
+    assert all(by[k].theta_rounds == 0 for k in ("agree-reward", "agree-all", "agree-all-k30", "zenoh-async"))
     ran = run_experiment(plan, procs=2)
     assert sorted(r.condition for r in ran) == sorted(keys)
     theta, cfg = load_policy(tmp_path / "zenoh-async" / "trial-000.npz")
@@ -311,5 +317,5 @@ def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_pat
     assert (tmp_path / "zenoh-async" / "trial-000-run" / "world.json").is_file()  # it ran over Zenoh
     write_report(plan)
     md = (tmp_path / "report.md").read_text()
-    assert "Finished: 6 of 6 trials" in md and "agree-all over Zenoh" in md
+    assert "Finished: 9 of 9 trials" in md and "agree-all over Zenoh" in md and "policy distance" in md
     assert (tmp_path / "compare-learners.png").read_bytes()[:4] == b"\x89PNG"

@@ -12,11 +12,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
-from .figures import CurvePanel, bars_png, curves_png
-from .summaries import curve_runs, gait_reference, short, stuck_stats
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se, mean_se
+from .figures import CurvePanel, LinePanel, bars_png, curves_png, lines_png
+from .summaries import curve_runs, gait_reference, horizon_columns, short, stuck_stats
 
-__all__ = ["EXPERIMENT", "ROWS", "SHAPES"]
+__all__ = ["EXPERIMENT", "ROWS", "SHAPES", "THESIS_TABLE_4_5", "THESIS_COLUMNS"]
 
 #: (module count, shape) columns of the table
 SHAPES: tuple[tuple[int, str], ...] = ((15, "5x3"), (20, "5x4"), (20, "4x5"))
@@ -33,6 +33,18 @@ ROWS: tuple[tuple[str, str, dict], ...] = (
     ("multihop-no-overhang", "pre-screened + multi-hop support (no-overhang)",
      {"prescreen": True, "support": "multihop", "support_rule": "no-overhang"}),
 )
+
+#: Table 4.5 of Varshavskaya (2007): mean stuck test runs out of 10 (± s.e.), 10 trials of 100,000
+#: episodes, by restriction (our row keys) and by the table's three columns as its text prints them
+THESIS_TABLE_4_5: dict[str, tuple[str, str, str]] = {
+    "none": ("1.2 ± 0.4", "10 ± 0.0", "9.9 ± 0.1"),
+    "prescreen": ("3.8 ± 0.6", "8.8 ± 0.6", "9.5 ± 0.4"),
+    "1hop-freeze": ("0.8 ± 0.2", "9.9 ± 0.1", "7.6 ± 0.7"),
+    "multihop-freeze": ("0.3 ± 0.3", "4.7 ± 1.0", "1.3 ± 0.3"),
+}
+#: our guess at which of our shapes each column is: the table's header says only "15 modules" and
+#: "20 modules" above three columns, so the two 20-module columns may be other configurations
+THESIS_COLUMNS: tuple[str, str, str] = ("5x3", "5x4", "4x5")
 
 
 def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
@@ -65,7 +77,27 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
     lhead = ["restriction"]
     for _, shape in SHAPES:
         lhead += [f"{shape}: learning reward, last 1000 episodes", f"{shape}: reference gait (stuck)"]
+    horizons, head_h = horizon_columns(records, scale.steps, runs)
+    hrows = []
+    for key, label, _ in ROWS:
+        row = [label]
+        for n, shape in SHAPES:
+            row += [fmt_mean_se(h, 1) for h in horizons(records[by[(key, shape)].key])]
+            thesis = THESIS_TABLE_4_5.get(key)
+            row.append(thesis[THESIS_COLUMNS.index(shape)] if thesis else "")
+        hrows.append(tuple(row))
+    hhead = ["restriction"]
+    for n, shape in SHAPES:
+        hhead += [f"{shape}: {h.split(', ')[1]}" for h in head_h] + [f"{shape}: thesis Table 4.5"]
     tables = (
+        Table("stuck-table-horizons", f"Stuck test runs out of {runs} at longer test horizons, beside the thesis' "
+              "Table 4.5", tuple(hhead), tuple(hrows),
+              note="The same stored policies tested again at each horizon T with their own test seeds (no "
+                   "retraining). Thesis: Varshavskaya (2007), Table 4.5 (10 trials x 100,000 episodes, each policy "
+                   "tested 10 times; its test horizon is not stated in the text we have). The column mapping is "
+                   "uncertain: the table's header reads only '15 modules' and '20 modules' above three columns; "
+                   "we place them under 5x3, 5x4 and 4x5. Its 1-hop and multi-hop rows are set beside our "
+                   "'freeze' rule (a module lacking support only NOPs)."),
         Table("stuck-table", f"Stuck test runs out of {runs} (mean ± s.e. over trials) and mean displacement",
               tuple(head), tuple(stuck_rows),
               note=f"Centralized GAPS, {scale.episodes:,} episodes x {scale.steps} steps, {planned} trials per "
@@ -91,7 +123,18 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
         curves = {label: curve_runs(records[by[(key, shape)].key]) for key, label, _ in ROWS}
         ref, _ = gait_reference(by[("prescreen", shape)].config, runs)
         panels.append(CurvePanel(f"{n} modules ({shape})", curves, reference=ref))
+    steps_all = [int(h.rsplit("= ", 1)[1]) for h in head_h]
+    hpanels = []
+    for n, shape in SHAPES:
+        lines = {}
+        for key, label, _ in ROWS:
+            stats = [mean_se(h) for h in horizons(records[by[(key, shape)].key])]
+            lines[short(label, 40).replace("\n", " ")] = (steps_all, [m for m, _ in stats], [se for _, se in stats])
+        hpanels.append(LinePanel(f"{n} modules ({shape})", f"stuck runs / {runs}", lines, "test horizon T (steps)"))
     figures = (
+        Figure("stuck-table-horizons", f"Stuck test runs out of {runs} against the test horizon, the same stored "
+               "policies (mean ± s.e. over trials)", lines_png(hpanels, title=f"Stuck runs against the test horizon "
+                                                                      f"({where})")),
         Figure("stuck-table", f"Stuck test runs out of {runs} per learned policy ({where}); whiskers: s.e.",
                bars_png(groups, stuck_series, title=f"Stuck test runs out of {runs} ({where})",
                         ylabel=f"stuck runs / {runs}", ymax=runs)),
