@@ -17,7 +17,7 @@ from numba import njit
 
 __all__ = [
     "ALGORITHMS", "NEIGHBORS", "METROPOLIS", "PAIRWISE", "PUSH_SUM", "EXACT", "algorithm_code",
-    "pairwise_partner", "mixing_weights", "mix", "agree_sync", "mixing_matrix", "neighbor_csr",
+    "pairwise_partner", "mixing_weights", "mix", "agree_sync", "mixing_matrix", "neighbor_csr", "second_eigenvalue",
 ]
 
 NEIGHBORS, METROPOLIS, PAIRWISE, PUSH_SUM, EXACT = 0, 1, 2, 3, 4
@@ -199,3 +199,12 @@ def mixing_matrix(alg: str, positions: np.ndarray, k: int = 0) -> np.ndarray:
         W[i, i] = mixing_weights(code, indptr[i + 1] - indptr[i], degs, partner, w)
         W[i, nb] = w[: len(nb)]
     return W
+
+
+def second_eigenvalue(alg: str, positions: np.ndarray) -> float:
+    """|lambda_2| of the matrix ``alg`` applies on the lattice at ``positions``: the rate at which its
+    rounds shrink the disagreement there (nan for pairwise, whose matrix changes every round)."""
+    if alg == "pairwise":
+        return float("nan")
+    moduli = np.sort(np.abs(np.linalg.eigvals(mixing_matrix(alg, np.asarray(positions, dtype=np.int64)))))
+    return float(moduli[-2]) if len(moduli) > 1 else 0.0

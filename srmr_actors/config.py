@@ -10,14 +10,14 @@ from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
 from .agreement import ALGORITHMS
 
-__all__ = ["RunConfig", "LEARNERS", "THETA_MIXERS", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
+__all__ = ["RunConfig", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ACTIVATIONS = ("sequential", "snapshot", "free")
 MODES = ("sync", "async")
 ALPHA_SCHEDULES = ("const", "inv")
-#: the learners whose modules mix theta with their neighbours after each update (DESIGN §3)
-THETA_MIXERS = ("agree-reward", "agree-all")
+#: the learners that agree with their lattice neighbours, and may mix theta with them after each update (DESIGN §3)
+AGREEING = ("agree-reward", "agree-all")
 #: theta rounds per episode of a theta-mixing learner unless the config says otherwise
 THETA_ROUNDS_DEFAULT = 1
 #: what a stored config that lacks a field ran with (the field came later; its default may differ)
@@ -81,11 +81,11 @@ class RunConfig:
         need(self.agreement in ALGORITHMS, f"agreement {self.agreement!r}: use one of {', '.join(ALGORITHMS)}")
         need(self.rounds >= 0, f"rounds {self.rounds}: need 0 or more")
         if self.theta_rounds is None:
-            object.__setattr__(self, "theta_rounds", THETA_ROUNDS_DEFAULT if self.learner in THETA_MIXERS else 0)
+            object.__setattr__(self, "theta_rounds", THETA_ROUNDS_DEFAULT if self.learner in AGREEING else 0)
         need(isinstance(self.theta_rounds, int) and self.theta_rounds >= 0,
              f"theta rounds {self.theta_rounds}: need 0 or more")
-        need(self.theta_rounds == 0 or self.learner in THETA_MIXERS,
-             f"theta rounds {self.theta_rounds}: theta mixing is for {' and '.join(THETA_MIXERS)}, "
+        need(self.theta_rounds == 0 or self.learner in AGREEING,
+             f"theta rounds {self.theta_rounds}: theta mixing is for {' and '.join(AGREEING)}, "
              f"not {self.learner}")
         need(self.mode in MODES, f"mode {self.mode!r}: use sync or async")
         need(self.staleness >= 0, f"staleness {self.staleness}: need 0 or more rounds")

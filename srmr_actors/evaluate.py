@@ -10,7 +10,8 @@ import numpy as np
 from world import Lattice, Shape, reference_action, rollout
 from world.episode import STUCK_WINDOW, Rollout
 
-from .config import RunConfig
+from .agreement import second_eigenvalue
+from .config import AGREEING, RunConfig
 from .gaps import decide, exp_table
 from .streams import module_rng, world_rng
 
@@ -27,6 +28,9 @@ class Evaluation:
     policy_tv: float = float("nan")
     """Between-module policy distance: at each test decision, the total-variation distance between two
     modules' action distributions there, mean over module pairs and decisions (nan for one shared table)."""
+    final_lambda2: float = float("nan")
+    """|lambda_2| of the agreement matrix on the lattice each run ends in, mean over the runs (the
+    matrix an agreeing learner mixes with after such an episode; nan for learners that do not agree)."""
 
     @property
     def mean(self) -> float:
@@ -72,7 +76,7 @@ def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Gene
 
 def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int,
           spread: list[float] | None = None) -> Evaluation:
-    disp, stuck = [], []
+    disp, stuck, lam = [], [], []
     last = None
     wrng = world_rng(seed)
     rngs = [module_rng(seed, i) for i in range(shape.n)]
@@ -82,7 +86,10 @@ def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps
         last = rollout(lattice, choose, steps, wrng)
         disp.append(last.reward)
         stuck.append(steps > STUCK_WINDOW and last.stuck)  # shorter runs have no last-10-steps window
-    return Evaluation(np.array(disp), np.array(stuck), last, float(np.mean(spread)) if spread else float("nan"))
+        if cfg.learner in AGREEING:
+            lam.append(second_eigenvalue(cfg.agreement, last.frames[-1]))
+    return Evaluation(np.array(disp), np.array(stuck), last, float(np.mean(spread)) if spread else float("nan"),
+                      float(np.mean(lam)) if lam else float("nan"))
 
 
 def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps: int | None = None,

@@ -150,7 +150,9 @@ def test_a_retest_repeats_the_stored_test_at_the_training_horizon_and_adds_longe
         r = again.done[(k, 0)]
         same = r.horizons[r.config["steps"]]
         assert (same.n_stuck, same.displacement, same.policy_tv) == (r.n_stuck, r.displacement, r.policy_tv)
-        assert r.horizons[30].displacement != r.displacement and 0 < r.tv < 1
+        assert r.horizons[30].displacement != r.displacement and 0 < r.at_training_horizon("policy_tv") < 1
+    lam = again.done[("agree-all", 0)].at_training_horizon("final_lambda2")
+    assert 0.5 < lam < 1 and again.done[("local", 0)].at_training_horizon("final_lambda2") is None
     write_report(again)
     assert "T = 30" in (tmp_path / "report.md").read_text()
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from srmr_actors.agreement import algorithm_code, agree_sync, mixing_matrix, neighbor_csr
+from srmr_actors.agreement import algorithm_code, agree_sync, mixing_matrix, neighbor_csr, second_eigenvalue
 from srmr_actors.config import THETA_ROUNDS_DEFAULT, RunConfig
 from srmr_actors.engine import mix_theta, train
 from srmr_actors.evaluate import evaluate_policy
@@ -152,3 +152,11 @@ def test_in_process_learning_stops_agreeing_at_epsilon():
     assert train(cfg).agree_rounds.tolist() == [200] * 30
     stopped = train(cfg.replace(agree_eps=0.05)).agree_rounds
     assert 1 <= stopped.min() and stopped.max() < 200
+
+
+def test_second_eigenvalue_is_the_rate_of_the_matrix_on_the_lattice_given():
+    flat = np.array(shape_from_spec("5x3").cells)
+    assert second_eigenvalue("metropolis", flat) == pytest.approx(0.911, abs=1e-3)
+    line = np.array([(x, 0) for x in range(15)])  # a longer graph mixes more slowly
+    assert second_eigenvalue("metropolis", line) > 0.97
+    assert np.isnan(second_eigenvalue("pairwise", flat)) and second_eigenvalue("exact", flat) < 1e-12

@@ -147,6 +147,8 @@ class Retest:
     finished: str
     policy_tv: float | None = None
     """Between-module policy distance over the test decisions (``Evaluation.policy_tv``; None: one table)."""
+    final_lambda2: float | None = None
+    """|lambda_2| of the agreement matrix on the test runs' final lattices (``Evaluation.final_lambda2``)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -191,6 +193,9 @@ class TrialRecord:
     written before it was kept — a re-test at the training horizon then gives it)."""
     agree_rounds_mean: float | None = None
     """Agreement rounds per episode, mean over the episodes (in-process; None before it was kept)."""
+    final_lambda2: float | None = None
+    """|lambda_2| of the agreement matrix on the test runs' final lattices (None: no agreement, or
+    before it was kept — a re-test at the training horizon then gives it)."""
     horizons: Mapping[int, Retest] = field(default_factory=dict, compare=False)
     """Re-tests of the stored policy at other horizons T (read from their own files, never written here)."""
 
@@ -198,13 +203,13 @@ class TrialRecord:
     def seed(self) -> int:
         return int(self.config["seed"])
 
-    @property
-    def tv(self) -> float | None:
-        """The between-module policy distance at the training horizon, from the record or its re-test."""
-        if self.policy_tv is not None:
-            return self.policy_tv
+    def at_training_horizon(self, name: str) -> float | None:
+        """A test figure kept later than this record (``policy_tv``, ``final_lambda2``): from the record,
+        else from its re-test at the training horizon, else None."""
+        if getattr(self, name) is not None:
+            return getattr(self, name)
         again = self.horizons.get(int(self.config["steps"]))
-        return again.policy_tv if again is not None else None
+        return getattr(again, name) if again is not None else None
 
     def identity(self) -> dict:
         return {k: getattr(self, k) for k in ("version", "experiment", "condition", "index", "config", "test_seed",

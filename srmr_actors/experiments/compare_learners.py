@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ..config import THETA_MIXERS, RunConfig
+from ..config import AGREEING, RunConfig
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se, mean_se
 from .figures import CurvePanel, curves_png
 from .summaries import curve_runs, gait_reference, horizon_columns, stuck_stats
@@ -61,26 +61,31 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
     for c in conds:
         recs = records[c.key]
         reward = [r.last_1000_mean for r in recs]
-        tv = [r.tv for r in recs if r.tv is not None]
+        tv = [v for r in recs if (v := r.at_training_horizon("policy_tv")) is not None]
+        lam = [v for r in recs if (v := r.at_training_horizon("final_lambda2")) is not None]
         rounds = [r.agree_rounds_mean if r.agree_rounds_mean is not None else c.config.rounds for r in recs]
         share = f"{100 * mean_se(reward)[0] / central:.0f} %" if recs and central > 0 else "—"
         rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se(reward, 2, planned), share,
                      fmt_mean_se([r.displacement_mean for r in recs], 2),
                      *(fmt_mean_se(h, 1) for h in horizons(recs)),
-                     fmt_mean_se(tv, 3) if tv else "—",
-                     fmt_mean_se(rounds, 1) if c.config.learner in THETA_MIXERS and recs else "—"))
-        summary["conditions"][c.key] = {**stuck_stats(recs), "policy_tv": tv, "agree_rounds": rounds,
+                     fmt_mean_se(tv, 3) if tv else "—", fmt_mean_se(lam, 3) if lam else "—",
+                     fmt_mean_se(rounds, 1) if c.config.learner in AGREEING and recs else "—"))
+        summary["conditions"][c.key] = {**stuck_stats(recs), "policy_tv": tv, "final_lambda2": lam,
+                                        "agree_rounds": rounds,
                                         "share_of_centralized": mean_se(reward)[0] / central if central else None}
         if recs:
             curves[c.label] = curve_runs(recs)
     table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, test displacement, "
                   f"stuck test runs out of {runs}, and how far apart the modules' policies are",
                   ("learner", "episodes", "reward, last 1,000 episodes", "of centralized", "test displacement",
-                   *head_h, "policy distance between modules (TV)", "agreement rounds per episode"),
+                   *head_h, "policy distance between modules (TV)", "|λ2| of W, final lattice",
+                   "agreement rounds per episode"),
                   tuple(rows), note=f"Mean ± s.e. over {planned} planned trials per learner (seeds from the base "
                                     f"seed; n= when fewer finished); reference gait {gait:.2f}. Policy distance: at "
                                     "each test decision, the total-variation distance between two modules' action "
                                     "distributions there, mean over module pairs and decisions (0: one policy). "
+                                    "|λ2|: second eigenvalue modulus of the agreement matrix on the lattice the "
+                                    "test runs end in (the rate at which a round shrinks disagreement there). "
                                     "The Zenoh run is shorter: the actor engine plays every turn as a message "
                                     "exchange.")
     fig = Figure("compare-learners", "Learning curves, mean ± s.e. over trials",

@@ -208,7 +208,8 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
         last_1000_mean=float(result.rewards[-min(1000, len(result.rewards)):].mean()),
         curve_episode=[int(e) for e in episodes], curve_reward=[float(r) for r in rewards],
         wall_time_s=time.perf_counter() - start, finished=datetime.now(UTC).isoformat(timespec="seconds"),
-        code=code_version(), policy_tv=_tv(test.policy_tv),
+        code=code_version(), policy_tv=_finite_or_none(test.policy_tv),
+        final_lambda2=_finite_or_none(test.final_lambda2),
         agree_rounds_mean=float(result.agree_rounds.mean()) if hasattr(result, "agree_rounds") else None)
     path = _record_path(Path(out), trial)
     save_policy(path.with_suffix(".npz"), result.theta, cfg)
@@ -216,7 +217,7 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
     return record
 
 
-def _tv(value: float) -> float | None:
+def _finite_or_none(value: float) -> float | None:
     return None if np.isnan(value) else float(value)
 
 
@@ -228,7 +229,8 @@ def _retest_one(trial: Trial, out: str, steps: int, progress: Callable[[int], No
     result = Retest(steps=steps, test_seed=trial.test_seed, test_runs=trial.test_runs, n_stuck=test.n_stuck,
                     stuck=[bool(s) for s in test.stuck], displacement=[float(d) for d in test.displacement],
                     displacement_mean=test.mean, code=code_version(),
-                    finished=datetime.now(UTC).isoformat(timespec="seconds"), policy_tv=_tv(test.policy_tv))
+                    finished=datetime.now(UTC).isoformat(timespec="seconds"), policy_tv=_finite_or_none(test.policy_tv),
+                    final_lambda2=_finite_or_none(test.final_lambda2))
     write_json(path, result.to_dict())
     progress(1)
     return result
