@@ -10,7 +10,7 @@ from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
 from .agreement import ALGORITHMS
 
-__all__ = ["RunConfig", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
+__all__ = ["RunConfig", "complete_stored", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ACTIVATIONS = ("sequential", "snapshot", "free")
@@ -22,6 +22,11 @@ AGREEING = ("agree-reward", "agree-all")
 THETA_ROUNDS_DEFAULT = 1
 #: what a stored config that lacks a field ran with (the field came later; its default may differ)
 _BEFORE_FIELD = {"theta_rounds": 0}
+
+
+def complete_stored(data: dict) -> dict:
+    """A config stored before some field existed, with that field set to what such runs did."""
+    return {**_BEFORE_FIELD, **data}
 
 
 @dataclass(frozen=True)
@@ -156,4 +161,4 @@ class RunConfig:
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"config has unknown fields {sorted(unknown)}")
-        return cls(**{**_BEFORE_FIELD, **data})
+        return cls(**complete_stored(data))

@@ -176,9 +176,6 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     ``kill_after=(process index, episode)`` kills that module process with SIGKILL once the episode
     has ended (fault tests); the kill time goes into world.json as ``killed_at``.
     """
-    if cfg.theta_rounds:
-        raise ValueError(f"theta rounds {cfg.theta_rounds}: the actor engine does not mix theta yet; "
-                         "give --theta-rounds 0 or learn in process (srmr learn)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for stale in (out / "parts").glob("*.npz") if (out / "parts").exists() else ():

@@ -12,10 +12,10 @@ from world.actions import N_ACTIONS, bits_mask
 
 from .agreement import ALGORITHMS, PAIRWISE, PUSH_SUM, mix, mixing_weights, pairwise_partner
 from .config import RunConfig
-from .gaps import agreed_step, decide, exp_table, gaps_update
+from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
 from .streams import module_rng
 
-__all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "warm_up"]
+__all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "episode_vector", "warm_up"]
 
 _ALL_LEGAL = np.ones(N_ACTIONS, dtype=np.bool_)
 
@@ -65,6 +65,13 @@ class ModuleLearner:
     def rows(self) -> np.ndarray:
         return np.array(self._rows, dtype=np.int64)
 
+    def set_theta(self, theta: np.ndarray) -> None:
+        """Take theta as theta mixing left it, refreshing the decision cache of the rows that changed."""
+        changed = np.nonzero((theta != self.theta).any(axis=1))[0]
+        self.theta[:] = theta
+        for o in changed:
+            refresh_exp(self.theta[o], self.expt[o])
+
     def update(self, alpha_r: float, n_hat: np.ndarray | None = None, e_hat: np.ndarray | None = None,
                rows: np.ndarray | None = None) -> None:
         """theta += alpha R (N - E) over the visited rows, or over ``rows`` with agreed tables; then reset."""
@@ -79,22 +86,24 @@ class ModuleLearner:
         self._rows.clear()
 
 
-class AgreementState:
-    """One module's agreed estimates through the synchronous rounds of one episode.
+def episode_vector(r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None) -> np.ndarray:
+    """What a module agrees on after an episode: [r, n_oa.flat, e_oa.flat], or [r] without tables."""
+    return np.concatenate([[r], n_oa.ravel(), e_oa.ravel()]) if n_oa is not None else np.array([float(r)])
 
-    The vector layout per module is [r, n_oa.flat, e_oa.flat] (+ the push-sum weight last); columns
-    mix independently, so it gives the in-process kernel's numbers entry for entry.
+
+class AgreementState:
+    """One module's estimates through the synchronous rounds of one agreement.
+
+    The vector is what is agreed on -- [r, n_oa.flat, e_oa.flat] after an episode (``episode_vector``)
+    or theta.flat when mixing theta -- with the push-sum weight appended; columns mix independently,
+    so it gives the in-process kernel's numbers entry for entry.
     """
 
-    def __init__(self, alg: int, r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None) -> None:
+    def __init__(self, alg: int, values: np.ndarray, tables: bool = False) -> None:
         self.alg = alg
-        parts = [np.array([r])]
-        self.tables = n_oa is not None
-        if self.tables:
-            parts += [n_oa.ravel(), e_oa.ravel()]
-        if alg == PUSH_SUM:
-            parts.append(np.array([1.0]))
-        self.x = np.concatenate(parts)
+        self.tables = tables
+        """Whether values holds the counter tables after the reward (agree-all)."""
+        self.x = np.concatenate([values, [1.0]]) if alg == PUSH_SUM else np.array(values, dtype=np.float64)
         self._w = np.empty(4)
 
     def step(self, k: int, deg: int, nbr_degs: np.ndarray, nbr_x: list[np.ndarray], pos: tuple[int, int],
@@ -140,8 +149,8 @@ class RobustPushSum(AgreementState):
     absorb(j):   (s, w) += sigma_j - rho_j;  rho_j = sigma_j   (only if newer than the last seen)
     """
 
-    def __init__(self, r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None, deg: int) -> None:
-        super().__init__(PUSH_SUM, r, n_oa, e_oa)
+    def __init__(self, values: np.ndarray, deg: int, tables: bool = False) -> None:
+        super().__init__(PUSH_SUM, values, tables)
         self.deg = deg
         self.sigma = np.zeros_like(self.x)
         self._rho: dict[int, tuple[int, np.ndarray]] = {}
@@ -173,5 +182,5 @@ def warm_up(cfg: RunConfig) -> None:
     lr.update(0.0)
     tables = cfg.learner == "agree-all"
     alg = PUSH_SUM if cfg.agreement == "exact" else ALGORITHMS[cfg.agreement]
-    state = AgreementState(alg, 0.0, lr.n_oa if tables else None, lr.e_oa if tables else None)
+    state = AgreementState(alg, episode_vector(0.0, lr.n_oa if tables else None, lr.e_oa if tables else None), tables)
     state.step(0, 1, np.array([1]), [state.x.copy()], (0, 0), np.array([[1, 0]]))

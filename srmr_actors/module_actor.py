@@ -22,7 +22,7 @@ from .config import RunConfig
 from .files import write_atomic
 from .learner import warm_up
 from .options import ActorOptions
-from .protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore
+from .protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore, ThetaMixing
 from .streams import shim_seed
 from .transport import keys
 from .transport.bus import Bus, Received
@@ -89,25 +89,31 @@ class ModuleActor:
     async def finish_episode(self, ep: int, reward: dict, agreement: Agreement | None) -> None:
         """Agree (unless local), update, report to the world's barrier."""
         host = self.host
+        t_agree = time.perf_counter()
         if agreement is not None:
-            t_agree = time.perf_counter()
-            await self._agree(agreement)
-            self.agree_s = time.perf_counter() - t_agree
+            times = await self._rounds(agreement)
+            self.history = list(zip(times, agreement.estimates))
         r_used = self.core.update(ep, reward, agreement)
+        mixing = self.core.theta_mixing(ep, reward)
+        if mixing is not None:
+            await self._rounds(mixing)
+            self.core.mix(mixing)
+        self.agree_s = time.perf_counter() - t_agree
         if self.ep % host.opts.checkpoint_every == 0 and self.mid == min(host.actors):
             host.checkpoint()
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1
         self.stats_out.put(self.core.report(r_used, rejects=host.rejects.total, agree_s=self.agree_s, sent=sent,
                                             agree_sent=self.agree_out.sent), ep=ep, t=0)
 
-    async def _agree(self, ag: Agreement) -> None:
+    async def _rounds(self, ag: Agreement | ThetaMixing) -> list[float]:
         """The rounds: sync waits for every neighbour's round-k value (deadline: the latest it has);
-        async only while some neighbour lags more than ``staleness`` rounds behind (docs/DESIGN.md §4)."""
+        async only while some neighbour lags more than ``staleness`` rounds behind (docs/DESIGN.md §4).
+        Returns the wall time before the first round and after each."""
         host, cfg = self.host, self.host.cfg
         times = [time.time()]
         t0 = time.perf_counter()
         while not ag.done(time.perf_counter() - t0):
-            k = ag.round
+            k = ag.wire_round
             self.agree_out.put(ag.outgoing(), ep=ag.episode, t=k)
             if cfg.mode == "sync":
                 await host.wait(self, lambda: host.inbox.has_round(ag.episode, k, ag.nbrs))
@@ -118,7 +124,7 @@ class ModuleActor:
                 ag.take_latest(host.inbox)
             host.inbox.prune(ag.episode)
             times.append(time.time())
-        self.history = list(zip(times, ag.estimates))
+        return times
 
     def ready(self) -> None:
         """Tell the world this module is subscribed and meshed."""

@@ -39,7 +39,10 @@ def small(**changes):
     dict(learner="local"),
     dict(agreement="push-sum", support="1hop"),
     dict(agreement="pairwise", prescreen=False),
-], ids=["agree-all-metropolis", "agree-reward-neighbors", "local", "push-sum-1hop", "pairwise-noprescreen"])
+    dict(theta_rounds=0),
+    dict(agreement="pairwise", theta_rounds=3),
+], ids=["agree-all-metropolis-theta1", "agree-reward-neighbors-theta1", "local", "push-sum-1hop-theta1",
+        "pairwise-noprescreen-theta1", "agree-all-no-theta-mixing", "pairwise-theta3"])
 def test_actor_run_equals_in_process_learning(tmp_path, opts, changes):
     cfg = small(**changes)
     result = run_actors(cfg, opts, tmp_path)

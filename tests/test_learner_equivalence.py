@@ -26,11 +26,20 @@ def protocol_run(cfg: RunConfig) -> np.ndarray:
         inbox = AgreementInbox(cfg)
         while not all(ag is None or ag.done() for ag in agreements.values()):
             for mid, ag in agreements.items():
-                inbox.add(ep, mid, ag.round, ag.outgoing())
+                inbox.add(ep, mid, ag.wire_round, ag.outgoing())
             for ag in agreements.values():
                 ag.take_round(inbox)
         for rw in rewards:
             modules[rw.module].update(ep, rw.body, agreements[rw.module])
+        mixings = {rw.module: modules[rw.module].theta_mixing(ep, rw.body) for rw in rewards}
+        while not all(mx is None or mx.done() for mx in mixings.values()):
+            for mid, mx in mixings.items():
+                inbox.add(ep, mid, mx.wire_round, mx.outgoing())
+            for mx in mixings.values():
+                mx.take_round(inbox)
+        for mid, mx in mixings.items():
+            if mx is not None:
+                modules[mid].mix(mx)
     return np.array([m.learner.theta for m in modules])
 
 
@@ -45,8 +54,26 @@ def protocol_run(cfg: RunConfig) -> np.ndarray:
 ])
 def test_actor_protocol_equals_engine(learner, alg):
     cfg = RunConfig(shape="4x3", episodes=12, steps=15, learner=learner, agreement=alg, rounds=4, seed=9,
-                    alpha=0.05)
+                    alpha=0.05, theta_rounds=0)
     engine = train(cfg).theta
     actors = protocol_run(cfg)
     np.testing.assert_array_equal(actors, engine)
     assert np.abs(engine).max() > 0
+
+
+@pytest.mark.parametrize("learner, alg, theta_rounds", [
+    ("agree-reward", "metropolis", 1),
+    ("agree-reward", "push-sum", 2),
+    ("agree-all", "metropolis", 1),
+    ("agree-all", "metropolis", 3),
+    ("agree-all", "neighbors", 2),
+    ("agree-all", "pairwise", 3),
+    ("agree-all", "push-sum", 1),
+])
+def test_actor_protocol_with_theta_mixing_equals_engine(learner, alg, theta_rounds):
+    """theta rounds travel sparsely after the K rounds; the modules' tables match the kernel's bit for bit."""
+    cfg = RunConfig(shape="4x3", episodes=12, steps=15, learner=learner, agreement=alg, rounds=4, seed=9,
+                    alpha=0.05, theta_rounds=theta_rounds)
+    engine = train(cfg).theta
+    np.testing.assert_array_equal(protocol_run(cfg), engine)
+    assert not np.array_equal(engine, train(cfg.replace(theta_rounds=0)).theta)

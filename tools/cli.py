@@ -71,7 +71,7 @@ _ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "t
               "agree_time",
               "agree_eps", "activation", "alpha",
               "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "seed")
-_RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01, theta_rounds=0)
+_RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01)
 
 
 def _actor_job(sub: argparse._SubParsersAction, name: str, help: str,

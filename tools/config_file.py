@@ -17,7 +17,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from srmr_actors.config import RunConfig
+from srmr_actors.config import RunConfig, complete_stored
 from srmr_actors.options import ActorOptions
 
 __all__ = ["CONFIG_FIELDS", "OPTION_FIELDS", "add_out_flags", "apply_config_file", "read_config_file"]
@@ -60,7 +60,7 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
             raise ValueError(f"--config {path}: a results config.json has a 'config' entry; this file has none")
         options = {k: v for k, v in saved.get("options", {}).items() if k not in _RUN_IDENTITY}
         trials = {"trials": saved["trials"]} if isinstance(saved.get("trials"), int) else {}
-        return {**options, **trials, **saved["config"]}
+        return {**options, **trials, **complete_stored(saved["config"])}
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

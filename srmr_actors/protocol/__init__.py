@@ -5,8 +5,8 @@ the tests drive the very same objects offline (docs/DESIGN.md §5, §6).
 """
 
 from .activation import ACTIVATIONS, Activation, Free, Sequential, Snapshot
-from .inbox import AgreementInbox, body_to_vector, table_size, vector_to_body
-from .module_episode import READY_BODY, Agreement, ModuleCore
+from .inbox import AgreementInbox, body_to_theta, body_to_vector, table_size, theta_to_body, vector_to_body
+from .module_episode import READY_BODY, Agreement, ModuleCore, ThetaMixing
 from .offline import play
 from .world_episode import (
     ALL_LEGAL,
@@ -21,6 +21,7 @@ from .world_episode import (
 
 __all__ = [
     "ACTIVATIONS", "ALL_LEGAL", "READY_BODY", "Activation", "Agreement", "AgreementInbox", "Ask", "Free",
-    "ModuleCore", "Reward", "Sequential", "Snapshot", "WorldEpisode", "body_to_vector", "end_body", "play",
-    "skip_episodes", "start_body", "stop_body", "table_size", "vector_to_body",
+    "ModuleCore", "Reward", "Sequential", "Snapshot", "ThetaMixing", "WorldEpisode", "body_to_theta",
+    "body_to_vector", "end_body", "play", "skip_episodes", "start_body", "stop_body", "table_size", "theta_to_body",
+    "vector_to_body",
 ]

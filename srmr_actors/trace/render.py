@@ -92,7 +92,7 @@ def convergence(trace: Trace, episode: int) -> Convergence:
     n = trace.config.n_modules
     values: dict[int, dict[int, float]] = {}
     for mid, msg in _decoded(trace, "agree", AGREE, n):
-        if msg.ep == episode and msg.src == mid and msg.body["w"] != 0:
+        if msg.ep == episode and msg.src == mid and msg.body["w"] != 0 and msg.t < trace.config.rounds:  # not theta rounds
             values.setdefault(msg.t, {}).setdefault(mid, msg.body["r"] / msg.body["w"])
     if 0 not in values:
         raise ValueError(f"episode {episode} has no recorded round-0 agreement values (learner "

@@ -226,9 +226,15 @@ def _module(recs: list[_Rec], cfg: RunConfig, run: str, mid: int, episodes: int)
             elif r.kind == "reward":
                 agreement = core.agreement(m.ep, m.body)
                 while agreement is not None and not agreement.done():
-                    out.put(k_agree, mid, agreement.outgoing(), ep=m.ep, t=agreement.round)
+                    out.put(k_agree, mid, agreement.outgoing(), ep=m.ep, t=agreement.wire_round)
                     agreement.take_round(inbox)
                 r_used = core.update(m.ep, m.body, agreement)
+                mixing = core.theta_mixing(m.ep, m.body)
+                while mixing is not None and not mixing.done():
+                    out.put(k_agree, mid, mixing.outgoing(), ep=m.ep, t=mixing.wire_round)
+                    mixing.take_round(inbox)
+                if mixing is not None:
+                    core.mix(mixing)
                 n_agree = out.seq.get(k_agree, 0)
                 sent = out.seq.get(k_act, 0) + n_agree + out.seq[k_stats] + 1
                 out.put(k_stats, mid, core.report(r_used, rejects=0, agree_s=0.0, sent=sent, agree_sent=n_agree),
