@@ -188,7 +188,7 @@ def _plot_sweep(path: Path, sweep: str, rows: list[AgreeRow], eps: float) -> Non
 
 
 def _main(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args).replace(episodes=1, learner="agree-reward")
+    cfg = config_from_args(args).replace(episodes=1, learner="agree-reward", theta_rounds=0)  # agreement alone
     agree(cfg, options_from_args(args), Path(args.out), init=args.init, eps=args.eps,
           all_algorithms=args.all_algorithms, sweep=args.sweep, force=args.force)
     return 0
