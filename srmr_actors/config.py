@@ -1,4 +1,4 @@
-"""Run configuration: one frozen dataclass shared by every engine and command (DESIGN §7)."""
+"""Run configuration: one frozen dataclass shared by every engine and command (docs/DESIGN.md §7)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from world import Shape, shape_from_spec
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
+from world.observation import n_observations
 
 from .agreement import ALGORITHMS
 
@@ -40,9 +41,9 @@ class RunConfig:
     steps: int = 50
     """Timesteps per episode (T)."""
     learner: str = "centralized"
-    """centralized | local | agree-reward | agree-all (DESIGN §3)."""
+    """centralized | local | agree-reward | agree-all (docs/DESIGN.md §3)."""
     agreement: str = "metropolis"
-    """Agreement algorithm for the agree-* learners (DESIGN §4)."""
+    """Agreement algorithm for the agree-* learners (docs/DESIGN.md §4)."""
     rounds: int = 10
     """Agreement rounds K per episode."""
     theta_rounds: int | None = None
@@ -110,7 +111,7 @@ class RunConfig:
     @property
     def n_obs(self) -> int:
         """Observation count: 256 Moore patterns, doubled by the support bit."""
-        return 512 if self.support != "off" else 256
+        return n_observations(self.support)
 
     @property
     def final_shape(self) -> Shape:

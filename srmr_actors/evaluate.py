@@ -1,4 +1,4 @@
-"""Testing a learned policy or the reference gait: displacement, stuck runs, frames (DESIGN §2)."""
+"""Testing a learned policy or the reference gait: displacement, stuck runs, frames (docs/DESIGN.md §2)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from world import Lattice, Shape, reference_action, rollout
+from world.actions import N_ACTIONS
 from world.episode import STUCK_WINDOW, Rollout
 
 from .agreement import second_eigenvalue
@@ -57,8 +58,8 @@ def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Gene
     With ``spread``, every decision also appends the mean pairwise total-variation distance between
     the modules' action distributions at that observation and mask (per-module tables only)."""
     expt = exp_table(theta)
-    probs = np.empty(9)
-    all_legal = np.ones(9, dtype=np.bool_)
+    probs = np.empty(N_ACTIONS)
+    all_legal = np.ones(N_ACTIONS, dtype=np.bool_)
     pairs = np.triu_indices(theta.shape[0], 1)
 
     def choose(i: int, obs: int, mask: np.ndarray) -> int:

@@ -1,4 +1,4 @@
-"""The experiments of issue 6 at a tiny scale: what they write, resuming, the registry, the command line."""
+"""The thesis' experiments at a tiny scale: what they write, resuming, the registry, the command line."""
 
 import csv
 import json
@@ -47,7 +47,7 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def test_the_registry_holds_the_three_experiments_of_the_issue():
+def test_the_registry_holds_the_stuck_table_scaffolding_and_aspect_ratio_experiments():
     assert set(CONDITIONS) <= set(experiment_names())
 
 
@@ -256,6 +256,7 @@ def test_a_new_experiment_is_one_registry_entry(tmp_path, monkeypatch):
     assert _rows(tmp_path / "toy.csv") == [{"condition": "toy", "trials": "1"}]
 
 
+@pytest.mark.procs
 def test_srmr_experiment_runs_over_processes_resumes_and_reports(tmp_path):
     out = tmp_path / "ar"
     cmd = [sys.executable, "-m", "tools.cli", "experiment", "aspect-ratio", "--scale", "tiny", "--out", str(out)]
@@ -276,6 +277,7 @@ def _sigint_default() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.procs
 @pytest.mark.parametrize(("procs", "sig"), [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)])
 def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path, procs, sig):
     out = tmp_path / "st"
@@ -301,6 +303,7 @@ def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_pat
     assert len(plan.done) == session["trials_run"] and len(plan.pending) == 18 - session["trials_run"]
 
 
+@pytest.mark.procs
 @pytest.mark.timeout(300)
 def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_path):
     plan = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
@@ -321,3 +324,29 @@ def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_pat
     md = (tmp_path / "report.md").read_text()
     assert "Finished: 9 of 9 trials" in md and "agree-all over Zenoh" in md and "policy distance" in md
     assert (tmp_path / "compare-learners.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.timeout(400)
+def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_in_process(tmp_path):
+    plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
+    assert [c.key for c in plan.conditions] == ["in-process", "zenoh", "zenoh-delay", "zenoh-loss"]
+    ran = run_experiment(plan, procs=1)
+    assert sorted(r.condition for r in ran) == sorted(c.key for c in plan.conditions)
+    assert len({r.seed for r in ran}) == 1  # the same seed in every condition
+    tags = {c["key"]: c["tags"] for c in json.loads((tmp_path / "experiment.json").read_text())["conditions"]}
+    agree_sent = {}
+    for key, delay, loss in (("zenoh", "0", "0.0"), ("zenoh-delay", "exp:1ms", "0.0"), ("zenoh-loss", "0", "0.1")):
+        assert (tags[key]["engine"], tags[key]["delay"], tags[key]["loss"]) == ("actors", delay, loss)
+        theta, cfg = load_policy(tmp_path / key / "trial-000.npz")
+        assert (cfg.activation, cfg.mode, cfg.agreement) == ("snapshot", "async", "push-sum")
+        rows = _rows(tmp_path / key / "trial-000-run" / "metrics.csv")
+        assert len(rows) == SCALES["tiny"].episodes
+        agree_sent[key] = int(rows[-1]["agree_messages"])
+    every = SCALES["tiny"].episodes * 15 * 10  # K = 10 rounds, 15 modules
+    assert agree_sent["zenoh"] == every
+    assert 0.97 * every < agree_sent["zenoh-delay"] < every  # some were still in their delay at a report
+    assert 0.8 * every < agree_sent["zenoh-loss"] < 0.97 * every  # the shim dropped about 10 %
+    assert plan_experiment("async-agreement", out=tmp_path, scale="tiny").pending == []  # resumes: all done
+    write_report(plan)
+    md = (tmp_path / "report.md").read_text()
+    assert "Finished: 4 of 4 trials" in md and "10 % loss" in md and "wall min / trial" in md

@@ -1,4 +1,4 @@
-"""world.parallel_env: PettingZoo's ParallelEnv over the lattice, made with aec_to_parallel (DESIGN §10),
+"""world.parallel_env: PettingZoo's ParallelEnv over the lattice, made with aec_to_parallel (docs/DESIGN.md §10),
 with the actor engine's snapshot semantics; both envs render ansi and rgb_array."""
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from srmr_actors.config import RunConfig
-from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play, vector_to_body
+from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play, theta_to_body, vector_to_body
 from srmr_actors.streams import world_rng
 from srmr_actors.transport.codec import Reject
 from world import Lattice, turn_order
@@ -120,5 +120,16 @@ def test_a_module_answers_each_turn_once_and_agrees_from_its_inbox():
     ag.take_round(inbox)  # round 1 of the neighbour is late: its round-0 value stands in
     assert ag.estimate == pytest.approx(0.5)
     with pytest.raises(Reject, match="round"):
-        inbox.add(0, 1, CFG.rounds, vector_to_body(neighbour, 1, inbox.size, False))
-    assert core.update(0, reward, ag) == pytest.approx(0.5) and core.episode == 1
+        inbox.add(0, 1, CFG.rounds + CFG.theta_rounds, vector_to_body(neighbour, 1, inbox.size, False))
+    assert core.update(0, reward, ag) == pytest.approx(0.5)
+    assert CFG.theta_rounds == 1 and core.episode == 0  # theta rounds of episode 0 still to come
+    mixing = core.theta_mixing(0, reward)
+    assert mixing.wire_round == CFG.rounds
+    theta = core.learner.theta.copy()
+    assert np.abs(theta).max() > 0 and mixing.outgoing()["idx"].size == np.count_nonzero(theta)
+    inbox.add(0, 1, mixing.wire_round, theta_to_body(np.zeros(theta.size), 1, False))  # a neighbour at theta 0
+    mixing.take_round(inbox)
+    assert mixing.done()
+    core.mix(mixing)
+    np.testing.assert_allclose(core.learner.theta, theta / 2)  # metropolis, two modules: the mean
+    assert core.episode == 1

@@ -1,4 +1,4 @@
-"""``srmr record``, ``srmr replay``, ``srmr render`` and ``srmr trace info``: message traces (DESIGN §6).
+"""``srmr record``, ``srmr replay``, ``srmr render`` and ``srmr trace info``: message traces (docs/DESIGN.md §6).
 
 Flags are parsed here only; each command is an importable function that takes plain values.
 """
@@ -15,9 +15,12 @@ from srmr_actors.config import RunConfig
 from srmr_actors.options import ActorOptions
 from srmr_actors.trace.reader import Trace, read_trace, recording_summary
 
+from .flags import add_actor_flags
+
 __all__ = ["export", "info", "record", "register", "render", "replay", "summary_line", "verify"]
 
 _DEFAULT_ENDPOINT = ActorOptions().endpoint
+_NETWORK = ("router", "tls", "zenoh_config")
 
 
 def summary_line(path: str | Path) -> str:
@@ -37,10 +40,12 @@ def _load(path: str | Path) -> Trace:
 
 
 def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = None,
-           config: str | Path | None = None, duration: float | None = None, until_world_stops: bool = True) -> dict:
+           config: str | Path | None = None, duration: float | None = None, until_world_stops: bool = True,
+           network: ActorOptions | None = None) -> dict:
     """Record run ``run`` until the world stops it (or ``duration``, or Ctrl-C); returns the summary.
 
     ``config``: a results directory's config.json, kept as the trace's ``srmr.config`` metadata.
+    ``network``: the run's router, certificates and Zenoh config file (docs/DEPLOY.md).
     """
     from srmr_actors.trace.recorder import record as record_run
 
@@ -53,7 +58,7 @@ def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = N
                 "options": json.dumps(saved.get("options", {}), sort_keys=True)}
     try:
         asyncio.run(record_run(trace, run, endpoint, listen=listen, config=meta, duration=duration,
-                               until_world_stops=until_world_stops))
+                               until_world_stops=until_world_stops, network=network))
     except KeyboardInterrupt:
         pass  # the recording was cancelled and the file closed on the way out
     print(summary_line(trace))
@@ -62,7 +67,7 @@ def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = N
 
 def replay(path: str | Path, endpoint: str, *, connect: bool = False, rate: float = 1.0,
            keys: str | None = None, run: str | None = None, loop: bool = False, wait_for: str | None = None,
-           start_after: float = 0.0):
+           start_after: float = 0.0, network: ActorOptions | None = None):
     """Republish a trace with its recorded timing; prints and returns the timing report."""
     from srmr_actors.trace.replay import plan
     from srmr_actors.trace.replay import replay as replay_messages
@@ -73,7 +78,7 @@ def replay(path: str | Path, endpoint: str, *, connect: bool = False, rate: floa
           f"{'to' if connect else 'listening on'} {endpoint}")
     try:
         report = asyncio.run(replay_messages(messages, endpoint, connect=connect, rate=rate, loop=loop,
-                                             wait_for=wait_for, delay=start_after))
+                                             wait_for=wait_for, delay=start_after, network=network))
     except KeyboardInterrupt:
         print("replay interrupted")
         return None
@@ -160,9 +165,14 @@ def export(path: str | Path, json_out: str | Path, *, lattice: bool = False) -> 
     return counts
 
 
+def _network(args: argparse.Namespace, run: str) -> ActorOptions:
+    return ActorOptions(run=run, router=args.router or "", tls=args.tls or "", zenoh_config=args.zenoh_config or "")
+
+
 def _record(args: argparse.Namespace) -> int:
     record(args.run, args.endpoint, args.trace or f"trace-{args.run}.mcap", listen=args.listen,
-           config=args.config, duration=args.duration, until_world_stops=args.until_stop)
+           config=args.config, duration=args.duration, until_world_stops=args.until_stop,
+           network=_network(args, args.run))
     return 0
 
 
@@ -176,8 +186,11 @@ def _replay(args: argparse.Namespace) -> int:
         return 0 if verify(args.file, args.actor) else 1
     if args.actor != "world":
         raise ValueError("--actor selects what --verify re-executes; add --verify")
+    # the access control names the run: with --tls, the one the trace is republished under
+    run = args.run or (_load(args.file).messages[0].key.split("/")[1] if args.tls else ActorOptions().run)
+    network = _network(args, run)
     replay(args.file, args.endpoint, connect=args.connect, rate=args.rate, keys=args.keys, run=args.run,
-           loop=args.loop, wait_for=args.wait_for, start_after=args.start_after)
+           loop=args.loop, wait_for=args.wait_for, start_after=args.start_after, network=network)
     return 0
 
 
@@ -208,6 +221,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "the recorder, so nothing they send is missed")
     p.add_argument("--config", metavar="JSON", help="the run's results config.json, kept as trace metadata "
                    "(replay --verify and render need it)")
+    add_actor_flags(p, _NETWORK)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: no limit)")
     p.add_argument("--until-stop", action=argparse.BooleanOptionalAction, default=True,
                    help="stop when the world ends the run (default: yes)")
@@ -223,6 +237,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--endpoint", default=_DEFAULT_ENDPOINT, metavar="tcp/IP:PORT",
                    help=f"listen here for subscribers (default: {_DEFAULT_ENDPOINT})")
     p.add_argument("--connect", action="store_true", help="connect to --endpoint instead of listening on it")
+    add_actor_flags(p, _NETWORK)
     p.add_argument("--wait-for", metavar="KEYEXPR", help="start once a liveliness token on KEYEXPR is alive")
     p.add_argument("--start-after", type=float, default=0.0, metavar="S",
                    help="seconds to wait before the first message (default: 0; not --delay, which is the shim's "
