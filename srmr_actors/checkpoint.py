@@ -38,6 +38,10 @@ class TrainState:
     n_modules: np.ndarray
     frozen: np.ndarray | None = None
     """Observation rows GAPS may not change (srmr learn --freeze-init), if any."""
+    dirty: np.ndarray | None = None
+    """Observation rows some module has changed (theta mixing runs over these)."""
+    agree_rounds: np.ndarray | None = None
+    """Agreement rounds run per episode so far."""
 
 
 def save_state(path: str | Path, state: TrainState) -> None:
@@ -46,7 +50,9 @@ def save_state(path: str | Path, state: TrainState) -> None:
              rngs=np.array(json.dumps({"world": state.world_rng, "modules": state.module_rngs})),
              rewards=state.rewards[:state.done], agree_error=state.agree_error[:state.done],
              n_modules=state.n_modules[:state.done],
-             **({} if state.frozen is None else {"frozen": np.asarray(state.frozen, np.bool_)}))
+             **({} if state.frozen is None else {"frozen": np.asarray(state.frozen, np.bool_)}),
+             **({} if state.dirty is None else {"dirty": np.asarray(state.dirty, np.bool_)}),
+             **({} if state.agree_rounds is None else {"agree_rounds": state.agree_rounds[:state.done]}))
     write_atomic(path, buf.getvalue())
 
 
@@ -59,7 +65,9 @@ def load_state(path: str | Path) -> TrainState:
             done = int(data["done"])
             state = TrainState(cfg, done, np.array(data["theta"]), rngs["world"], rngs["modules"],
                                np.array(data["rewards"]), np.array(data["agree_error"]), np.array(data["n_modules"]),
-                               np.array(data["frozen"]) if "frozen" in data else None)
+                               np.array(data["frozen"]) if "frozen" in data else None,
+                               np.array(data["dirty"]) if "dirty" in data else None,
+                               np.array(data["agree_rounds"]) if "agree_rounds" in data else None)
     except FileNotFoundError:
         raise ValueError(f"{path}: no checkpoint to resume from") from None
     except Exception as exc:  # a damaged archive in any of numpy's ways

@@ -26,7 +26,7 @@ from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code
 from .agreement_vector import REWARD, pack, unpack, vector_length
 from .checkpoint import TrainState
 from .config import RunConfig
-from .gaps import agreed_step, decide, exp_table, gaps_update
+from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
 from .streams import module_rng, world_rng
 
 __all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board", "Policy", "Rules", "Learning", "Draws",
@@ -50,6 +50,10 @@ class TrainResult:
     """max_i |R_i - mean R| of the agreed reward per episode (0 without agreement)."""
     n_modules: np.ndarray
     """Module count per episode (changes with growth)."""
+    agree_rounds: np.ndarray
+    """Rounds of reward/counter agreement run per episode (fewer than K when stopped at epsilon)."""
+    final_pos: np.ndarray
+    """(N, 2) module positions at the end of the last episode: the lattice its agreement ran on."""
 
 
 class Board(NamedTuple):
@@ -68,11 +72,13 @@ class Board(NamedTuple):
 
 
 class Policy(NamedTuple):
-    """The learners' tables: theta (G, O, 9), its exp cache, and the rows GAPS must not change (O,)."""
+    """The learners' tables: theta (G, O, 9), its exp cache, the rows GAPS must not change (O,), and
+    the rows some module has changed (O,): theta mixing runs over those, the others are equal everywhere."""
 
     theta: np.ndarray
     expt: np.ndarray
     frozen: np.ndarray
+    dirty: np.ndarray
 
 
 class Rules(NamedTuple):
@@ -84,27 +90,33 @@ class Rules(NamedTuple):
 
 
 class Learning(NamedTuple):
-    """Who learns from what: the learner code, and the agreement algorithm and its rounds K."""
+    """Who learns from what: the learner code, the agreement algorithm, its rounds K (a module stops
+    early once a round moves its reward estimate by less than eps > 0), and the theta rounds M."""
 
     learner: int
     alg: int
     rounds: int
+    eps: float
+    theta_rounds: int
 
 
 class Draws(NamedTuple):
     """A block's numbers: the learning rate per episode (B,) and the uniforms (B, T, N) of the world's
-    turn order and of the modules' decisions."""
+    turn order and of the modules' decisions; ``first`` is the block's first episode number."""
 
     alphas: np.ndarray
     world: np.ndarray
     modules: np.ndarray
+    first: int
 
 
 class BlockOut(NamedTuple):
-    """Per episode of a block: the global reward, and the reward agreement error max_i |R_i - mean R|."""
+    """Per episode of a block: the global reward, the reward agreement error max_i |R_i - mean R|, and
+    the agreement rounds run."""
 
     rewards: np.ndarray
     agree_error: np.ndarray
+    agree_rounds: np.ndarray
 
 
 class Counters(NamedTuple):
@@ -211,24 +223,50 @@ def _csr_from_grid(grid, ox, oy, pos):
 
 
 @njit(cache=True)
-def _agree(X, board, learning):
+def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used):
     """Agree on the rows of X. Push-sum carries a weight as an extra last column and estimates s / w."""
     n, m = X.shape
-    pos, alg, rounds = board.pos, learning.alg, learning.rounds
-    indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, pos)
     if alg != PUSH_SUM:
-        return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4))
+        return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4), first_round, eps, used)
     Xw = np.empty((n, m + 1))
     for i in range(n):
         for k in range(m):
             Xw[i, k] = X[i, k]
         Xw[i, m] = 1.0
-    out = agree_sync(Xw, indptr, indices, pos, alg, rounds, np.empty((n, m + 1)), np.empty(4))
+    out = agree_sync(Xw, indptr, indices, pos, alg, rounds, np.empty((n, m + 1)), np.empty(4), first_round, eps, used)
     est = np.empty((n, m))
     for i in range(n):
         for k in range(m):
             est[i, k] = out[i, k] / out[i, m]
     return est
+
+
+@njit(cache=True)
+def mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, rounds, first_round) -> None:
+    """theta mixing (docs/DESIGN.md §3): ``rounds`` agreement rounds on the modules' theta tables, over
+    the rows some module has changed (``dirty``; the others are still equal everywhere), frozen rows
+    left alone. Pairwise agreement pairs by round first_round + m."""
+    n, n_obs, n_act = theta.shape
+    rows = np.empty(n_obs, dtype=np.int64)
+    nr = 0
+    for o in range(n_obs):
+        if dirty[o] and not frozen[o]:
+            rows[nr] = o
+            nr += 1
+    if nr == 0 or rounds == 0:
+        return
+    X = np.empty((n, nr * n_act))
+    for i in range(n):
+        for u in range(nr):
+            for a in range(n_act):
+                X[i, u * n_act + a] = theta[i, rows[u], a]
+    est = _agree(X, indptr, indices, pos, alg, rounds, first_round, 0.0, np.zeros(1, dtype=np.int64))
+    for i in range(n):
+        for u in range(nr):
+            o = rows[u]
+            for a in range(n_act):
+                theta[i, o, a] = est[i, u * n_act + a]
+            refresh_exp(theta[i, o], expt[i, o])
 
 
 @njit(cache=True)
@@ -283,10 +321,11 @@ def _play(board, policy, rules, u_world, u_mod, counters, scratch):
 
 
 @njit(cache=True)
-def _learn(learning, policy, counters, r, alpha, board, hat) -> float:
-    """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3); returns the reward agreement
-    error. ``hat`` is two (O, 9) buffers for the agreed counter tables."""
-    theta, expt, frozen = policy
+def _learn(learning, policy, counters, r, alpha, board, hat, episode) -> tuple[float, int]:
+    """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3), then theta mixing if the run
+    mixes; returns the reward agreement error and the agreement rounds run. ``hat`` is two (O, 9)
+    buffers for the agreed counter tables."""
+    theta, expt, frozen, dirty = policy
     n_oa, e_oa, visited, rows, n_rows = counters
     n = r.shape[0]
     mean_r = 0.0
@@ -295,39 +334,46 @@ def _learn(learning, policy, counters, r, alpha, board, hat) -> float:
     mean_r /= n
     if learning.learner == CENTRALIZED:
         gaps_update(theta[0], expt[0], n_oa[0], e_oa[0], rows[0], n_rows[0], alpha * mean_r, frozen)
-        return 0.0
+        return 0.0, 0
     if learning.learner == LOCAL:
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * r[i], frozen)
-        return 0.0
+        return 0.0, 0
+    pos, alg = board.pos, learning.alg
+    indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, pos)
+    used = np.zeros(1, dtype=np.int64)
     if learning.learner == AGREE_REWARD:
         X = np.empty((n, 1))
         for i in range(n):
             X[i, REWARD] = r[i]
-        est = _agree(X, board, learning)
+        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used)
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * est[i, REWARD], frozen)
-        return _max_error(est, mean_r)
-    # agree-all: reward and both counter tables, on the union of visited rows
-    union = np.zeros(theta.shape[1], dtype=np.bool_)
-    for i in range(n):
-        for k in range(n_rows[i]):
-            union[rows[i, k]] = True
-    urows = np.empty(theta.shape[1], dtype=np.int64)
-    nu = 0
-    for o in range(theta.shape[1]):
-        if union[o]:
-            urows[nu] = o
-            nu += 1
-    X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
-    for i in range(n):
-        pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
-    est = _agree(X, board, learning)
-    n_hat, e_hat = hat
-    for i in range(n):
-        unpack(est[i], urows, nu, n_hat, e_hat)
-        gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, REWARD], n), frozen)
-    return _max_error(est, mean_r)
+            for k in range(n_rows[i]):
+                dirty[rows[i, k]] = True
+    else:  # agree-all: reward and both counter tables, on the union of visited rows
+        union = np.zeros(theta.shape[1], dtype=np.bool_)
+        for i in range(n):
+            for k in range(n_rows[i]):
+                union[rows[i, k]] = True
+        urows = np.empty(theta.shape[1], dtype=np.int64)
+        nu = 0
+        for o in range(theta.shape[1]):
+            if union[o]:
+                urows[nu] = o
+                nu += 1
+                dirty[o] = True
+        X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
+        for i in range(n):
+            pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
+        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used)
+        n_hat, e_hat = hat
+        for i in range(n):
+            unpack(est[i], urows, nu, n_hat, e_hat)
+            gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, REWARD], n), frozen)
+    mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, learning.theta_rounds,
+              episode * learning.theta_rounds)
+    return _max_error(est, mean_r), used[0]
 
 
 @njit(cache=True)
@@ -362,7 +408,8 @@ def run_block(board, policy, rules, learning, draws, out):
             r[i] = board.pos[i, 0] - board.init[i, 0]
             total += r[i]
         out.rewards[b] = total / n
-        out.agree_error[b] = _learn(learning, policy, counters, r, draws.alphas[b], board, hat)
+        out.agree_error[b], out.agree_rounds[b] = _learn(learning, policy, counters, r, draws.alphas[b], board, hat,
+                                                         draws.first + b)
         _clear(counters)
 
 
@@ -411,13 +458,15 @@ def train(
         raise ValueError(f"frozen rows mask has shape {frozen.shape}; need ({cfg.n_obs},)")
     stages = cfg.stages
     rules = Rules(cfg.prescreen, support_code(cfg.support), rule_code(cfg.support_rule))
-    learning = Learning(learner, alg, cfg.rounds)
+    learning = Learning(learner, alg, cfg.rounds, cfg.agree_eps, cfg.theta_rounds)
     wrng = world_rng(cfg.seed)
     mrngs: list[np.random.Generator] = []
     theta = initial_theta(cfg, stages[0][0].n, theta0)
     rewards = np.empty(cfg.episodes)
     errors = np.empty(cfg.episodes)
     counts = np.empty(cfg.episodes, dtype=np.int64)
+    rounds_run = np.zeros(cfg.episodes, dtype=np.int64)
+    dirty = np.zeros(cfg.n_obs, np.bool_)  # rows some module has changed: theta mixing runs over these
     done = 0
     if resume is not None:
         done = resume.done
@@ -427,6 +476,10 @@ def train(
         for rng, st in zip(mrngs, resume.module_rngs):
             rng.bit_generator.state = st
         rewards[:done], errors[:done], counts[:done] = resume.rewards, resume.agree_error, resume.n_modules
+        if resume.dirty is not None:
+            dirty[:] = resume.dirty
+        if resume.agree_rounds is not None:
+            rounds_run[:done] = resume.agree_rounds
     stage_end = 0
     for shape, episodes in stages:
         n = shape.n
@@ -436,6 +489,7 @@ def train(
         mrngs.extend(module_rng(cfg.seed, i) for i in range(len(mrngs), n))
         if learner != CENTRALIZED and theta.shape[0] != n:
             theta = grow_theta(theta, n)
+            dirty |= (theta != theta[:1]).any(axis=(0, 2))  # newcomers start from the mean: rows may differ
         expt = exp_table(theta)
         board = make_board(shape, cfg.steps)
         per_block = max(1, min(episodes, 2000, _DRAWS_PER_BLOCK // (2 * n * cfg.steps)))
@@ -448,8 +502,8 @@ def train(
             u_world = wrng.random((b, cfg.steps, n))
             u_mod = np.stack([mrngs[i].random((b, cfg.steps)) for i in range(n)], axis=-1)
             alphas = np.array([cfg.alpha_at(e) for e in range(done, done + b)])
-            run_block(board, Policy(theta, expt, frozen), rules, learning, Draws(alphas, u_world, u_mod),
-                      BlockOut(rewards[done:done + b], errors[done:done + b]))
+            run_block(board, Policy(theta, expt, frozen, dirty), rules, learning, Draws(alphas, u_world, u_mod, done),
+                      BlockOut(rewards[done:done + b], errors[done:done + b], rounds_run[done:done + b]))
             counts[done:done + b] = n
             done += b
             if progress is not None:
@@ -457,8 +511,9 @@ def train(
             if on_checkpoint is not None and checkpoint_every and done % checkpoint_every == 0 \
                     and done < cfg.episodes:
                 on_checkpoint(TrainState(cfg, done, theta, wrng.bit_generator.state,
-                                         [r.bit_generator.state for r in mrngs], rewards, errors, counts))
-    return TrainResult(cfg, theta, rewards, errors, counts)
+                                         [r.bit_generator.state for r in mrngs], rewards, errors, counts,
+                                         dirty=dirty, agree_rounds=rounds_run))
+    return TrainResult(cfg, theta, rewards, errors, counts, rounds_run, board.pos.copy())
 
 
-__all__ += ["run_block", "initial_theta", "grow_theta", "EXACT"]
+__all__ += ["run_block", "mix_theta", "initial_theta", "grow_theta", "EXACT"]

@@ -10,28 +10,42 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
+from ..config import AGREEING, RunConfig
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se, mean_se
 from .figures import CurvePanel, curves_png
-from .summaries import curve_runs, gait_reference, stuck_stats
+from .summaries import curve_runs, gait_reference, horizon_columns, stuck_stats
 
-__all__ = ["EXPERIMENT", "ZENOH_EPISODES", "ZENOH_DELAY"]
+__all__ = ["EXPERIMENT", "ZENOH_EPISODES", "ZENOH_DELAY", "NEIGHBORS_EPS", "NEIGHBORS_MAX_ROUNDS", "THETA_ROUNDS"]
 
 #: episodes of the run over Zenoh, at most (the scale's episodes if fewer)
 ZENOH_EPISODES = 150
 #: the delay the shim puts on every agreement message of that run
 ZENOH_DELAY = "exp:1ms"
+#: the thesis' agreement rule, run until a round moves the reward estimate by less than this ...
+NEIGHBORS_EPS = 0.01
+#: ... or for at most this many rounds
+NEIGHBORS_MAX_ROUNDS = 100
+#: theta rounds of the theta-mixing condition (the best of the short study in AGREEMENT.md)
+THETA_ROUNDS = 1
 
 
 def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
     cfg = base.replace(shape="5x3", prescreen=True, support="off", agreement="metropolis", rounds=10)
+    agree_all = cfg.replace(learner="agree-all", theta_rounds=0)
     conds = [Condition("centralized", "centralized", cfg.replace(learner="centralized")),
              Condition("local", "local", cfg.replace(learner="local")),
-             Condition("agree-reward", "agree-reward (metropolis, K=10)", cfg.replace(learner="agree-reward")),
-             Condition("agree-all", "agree-all (metropolis, K=10)", cfg.replace(learner="agree-all")),
-             Condition("agree-all-k30", "agree-all (metropolis, K=30)", cfg.replace(learner="agree-all", rounds=30))]
-    zenoh = cfg.replace(learner="agree-all", agreement="push-sum", mode="async", rounds=10,
-                        episodes=min(scale.episodes, ZENOH_EPISODES))
+             Condition("agree-reward", "agree-reward (metropolis, K=10)",
+                       cfg.replace(learner="agree-reward", theta_rounds=0)),
+             Condition("agree-all", "agree-all (metropolis, K=10)", agree_all),
+             Condition("agree-all-k30", "agree-all (metropolis, K=30)", agree_all.replace(rounds=30)),
+             Condition("agree-all-neighbors-eps", f"agree-all (neighbors, stopped at ε={NEIGHBORS_EPS:g}, "
+                                                  f"K≤{NEIGHBORS_MAX_ROUNDS})",
+                       agree_all.replace(agreement="neighbors", agree_eps=NEIGHBORS_EPS, rounds=NEIGHBORS_MAX_ROUNDS)),
+             Condition(f"agree-all-theta{THETA_ROUNDS}", f"agree-all (metropolis, K=10, θ mixing M={THETA_ROUNDS})",
+                       agree_all.replace(theta_rounds=THETA_ROUNDS)),
+             Condition("agree-all-alpha3", "agree-all (metropolis, K=10, α/3: step-size control)",
+                       agree_all.replace(alpha=agree_all.alpha / 3))]
+    zenoh = agree_all.replace(agreement="push-sum", mode="async", episodes=min(scale.episodes, ZENOH_EPISODES))
     conds.append(Condition("zenoh-async", f"agree-all over Zenoh (async push-sum, K=10, delay {ZENOH_DELAY})",
                            zenoh, tags={"engine": "actors", "delay": ZENOH_DELAY}))
     return conds
@@ -40,21 +54,40 @@ def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
 def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: int) -> Report:
     runs = scale.test_runs
     gait, _ = gait_reference(conds[0].config, runs)
-    rows, summary = [], {"conditions": {}, "reference_gait": gait}
+    horizons, head_h = horizon_columns(records, scale.steps, runs)
+    central = mean_se([r.last_1000_mean for r in records[conds[0].key]])[0]
+    rows, summary = [], {"conditions": {}, "reference_gait": gait, "centralized_reward": central}
     curves = {}
     for c in conds:
         recs = records[c.key]
-        rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se([r.last_1000_mean for r in recs], 2, planned),
-                     fmt_mean_se([r.displacement_mean for r in recs], 2), fmt_mean_se([r.n_stuck for r in recs], 1)))
-        summary["conditions"][c.key] = stuck_stats(recs)
+        reward = [r.last_1000_mean for r in recs]
+        tv = [v for r in recs if (v := r.at_training_horizon("policy_tv")) is not None]
+        lam = [v for r in recs if (v := r.at_training_horizon("final_lambda2")) is not None]
+        rounds = [r.agree_rounds_mean if r.agree_rounds_mean is not None else c.config.rounds for r in recs]
+        share = f"{100 * mean_se(reward)[0] / central:.0f} %" if recs and central > 0 else "—"
+        rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se(reward, 2, planned), share,
+                     fmt_mean_se([r.displacement_mean for r in recs], 2),
+                     *(fmt_mean_se(h, 1) for h in horizons(recs)),
+                     fmt_mean_se(tv, 3) if tv else "—", fmt_mean_se(lam, 3) if lam else "—",
+                     fmt_mean_se(rounds, 1) if c.config.learner in AGREEING and recs else "—"))
+        summary["conditions"][c.key] = {**stuck_stats(recs), "policy_tv": tv, "final_lambda2": lam,
+                                        "agree_rounds": rounds,
+                                        "share_of_centralized": mean_se(reward)[0] / central if central else None}
         if recs:
             curves[c.label] = curve_runs(recs)
-    table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, test displacement "
-                  f"and stuck test runs out of {runs}",
-                  ("learner", "episodes", "reward, last 1,000 episodes", "test displacement", f"stuck / {runs}"),
+    table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, test displacement, "
+                  f"stuck test runs out of {runs}, and how far apart the modules' policies are",
+                  ("learner", "episodes", "reward, last 1,000 episodes", "of centralized", "test displacement",
+                   *head_h, "policy distance between modules (TV)", "|λ2| of W, final lattice",
+                   "agreement rounds per episode"),
                   tuple(rows), note=f"Mean ± s.e. over {planned} planned trials per learner (seeds from the base "
-                                    f"seed); reference gait {gait:.2f}. The Zenoh run is shorter: the actor engine "
-                                    "plays every turn as a message exchange.")
+                                    f"seed; n= when fewer finished); reference gait {gait:.2f}. Policy distance: at "
+                                    "each test decision, the total-variation distance between two modules' action "
+                                    "distributions there, mean over module pairs and decisions (0: one policy). "
+                                    "|λ2|: second eigenvalue modulus of the agreement matrix on the lattice the "
+                                    "test runs end in (the rate at which a round shrinks disagreement there). "
+                                    "The Zenoh run is shorter: the actor engine plays every turn as a message "
+                                    "exchange.")
     fig = Figure("compare-learners", "Learning curves, mean ± s.e. over trials",
                  curves_png([CurvePanel("5x3, pre-screened", curves, reference=gait)],
                             title=f"compare-learners: {scale.episodes:,} episodes in-process, "
