@@ -11,7 +11,6 @@ are packed does not change the numbers of the others.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from world.actions import N_ACTIONS
@@ -25,6 +24,7 @@ WEIGHT = -1
 """Index of the push-sum weight (when push-sum runs)."""
 
 
+@njit(cache=True)
 def vector_length(entries: int, push_sum: bool) -> int:
     """Length of a vector whose tables hold ``entries`` entries each (rows x 9, or 0 for the reward alone)."""
     return 1 + 2 * entries + (1 if push_sum else 0)

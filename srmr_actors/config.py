@@ -3,19 +3,32 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from world import Shape, shape_from_spec
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
+from world.observation import n_observations
 
 from .agreement import ALGORITHMS
 
-__all__ = ["RunConfig", "LEARNERS", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
+__all__ = ["RunConfig", "complete_stored", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ACTIVATIONS = ("sequential", "snapshot", "free")
 MODES = ("sync", "async")
 ALPHA_SCHEDULES = ("const", "inv")
+#: the learners that agree with their lattice neighbours, and may mix theta with them after each update (DESIGN §3)
+AGREEING = ("agree-reward", "agree-all")
+#: theta rounds per episode of a theta-mixing learner unless the config says otherwise
+THETA_ROUNDS_DEFAULT = 1
+#: what a stored config that lacks a field ran with (the field came later; its default may differ)
+_BEFORE_FIELD = {"theta_rounds": 0}
+
+
+def complete_stored(data: dict) -> dict:
+    """A config stored before some field existed, with that field set to what such runs did."""
+    return {**_BEFORE_FIELD, **data}
 
 
 @dataclass(frozen=True)
@@ -34,6 +47,9 @@ class RunConfig:
     """Agreement algorithm for the agree-* learners (docs/DESIGN.md §4)."""
     rounds: int = 10
     """Agreement rounds K per episode."""
+    theta_rounds: int | None = None
+    """theta mixing: agreement rounds M on theta after each update (agree-reward, agree-all); None: the
+    learner's default (THETA_ROUNDS_DEFAULT for those two, 0 for the others)."""
     mode: str = "sync"
     """Agreement mode: sync (round barrier) or async."""
     staleness: int = 2
@@ -71,6 +87,13 @@ class RunConfig:
         need(self.learner in LEARNERS, f"learner {self.learner!r}: use one of {', '.join(LEARNERS)}")
         need(self.agreement in ALGORITHMS, f"agreement {self.agreement!r}: use one of {', '.join(ALGORITHMS)}")
         need(self.rounds >= 0, f"rounds {self.rounds}: need 0 or more")
+        if self.theta_rounds is None:
+            object.__setattr__(self, "theta_rounds", THETA_ROUNDS_DEFAULT if self.learner in AGREEING else 0)
+        need(isinstance(self.theta_rounds, int) and self.theta_rounds >= 0,
+             f"theta rounds {self.theta_rounds}: need 0 or more")
+        need(self.theta_rounds == 0 or self.learner in AGREEING,
+             f"theta rounds {self.theta_rounds}: theta mixing is for {' and '.join(AGREEING)}, "
+             f"not {self.learner}")
         need(self.mode in MODES, f"mode {self.mode!r}: use sync or async")
         need(self.staleness >= 0, f"staleness {self.staleness}: need 0 or more rounds")
         need(self.agree_time >= 0 and self.agree_eps >= 0, "agree time budget and epsilon must be 0 or more")
@@ -89,7 +112,7 @@ class RunConfig:
     @property
     def n_obs(self) -> int:
         """Observation count: 256 Moore patterns, doubled by the support bit."""
-        return 512 if self.support != "off" else 256
+        return n_observations(self.support)
 
     @property
     def final_shape(self) -> Shape:
@@ -122,6 +145,9 @@ class RunConfig:
         return self.alpha
 
     def replace(self, **changes: object) -> "RunConfig":
+        """A copy with ``changes``; a new learner brings its own default theta rounds unless they are given."""
+        if changes.get("learner", self.learner) != self.learner:
+            changes.setdefault("theta_rounds", None)
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -132,8 +158,20 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
+        """A stored config; a field it lacks takes the value runs had before the field existed."""
+        data = complete_stored(data)
+        known = {f.name: f for f in fields(cls)}
+        unknown = set(data) - set(known)
         if unknown:
             raise ValueError(f"config has unknown fields {sorted(unknown)}")
+        for name, value in data.items():
+            want = type(known[name].default) if known[name].default is not None else int  # None: learner's default
+            if value is None and known[name].default is None:
+                continue
+            ok = isinstance(value, want) and not (want is int and isinstance(value, bool))
+            if want is float:
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok:
+                raise ValueError(f"config field {name!r} is {value!r} ({type(value).__name__}); "
+                                 f"expected a {'finite ' if want is float else ''}{want.__name__}")
         return cls(**data)

@@ -27,16 +27,18 @@ from .files import write_atomic
 from .learner import warm_up
 from .network import session_config
 from .options import ActorOptions
-from .protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore
+from .private import config_digest
+from .protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore, ThetaMixing
+from .resume import restore_modules, save_modules_checkpoint
 from .streams import shim_seed
 from .transport import keys
 from .transport.bus import Bus, Received
-from .transport.codec import WORLD, Reject, RejectCounter, decode
+from .transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
 from .transport.messages import AGREE, CTL, OBS, REWARD
 from .transport.shim import Shim, parse_delay
 from .waiting import wait_until
 
-__all__ = ["ModuleActor", "ModuleHost", "host_modules"]
+__all__ = ["ModuleActor", "ModuleHost", "JoinRefused", "host_modules"]
 
 log = logging.getLogger("srmr.modules")
 
@@ -69,7 +71,9 @@ class ModuleActor:
         """Answer one turn at once: a plain call, so it may also run straight from a transport callback."""
         host = self.host
         try:
-            m = decode(rec.payload, OBS, run=host.opts.run, senders={WORLD}, min_ep=self.ep)
+            m = decode(rec.payload, OBS, run=host.opts.run, senders={WORLD}, min_ep=self.ep, max_ep=self.ep + 1)
+            host.bounds.obs(m)
+            host.seqs.check(rec.key, m)
             act = self.core.act(m.ep, m.t, m.body)
         except Reject as exc:
             host.rejects.add(exc, rec.key)
@@ -87,7 +91,9 @@ class ModuleActor:
         async for rec in self.reward_in:
             try:
                 m = decode(rec.payload, REWARD, run=host.opts.run, senders={WORLD}, min_ep=self.ep,
-                           limits={"n_modules": host.n_modules})
+                           max_ep=self.ep + 1, limits={"n_modules": host.n_modules})
+                host.bounds.reward(m.body)
+                host.seqs.check(rec.key, m)
                 with host.lock:
                     agreement = self.core.agreement(m.ep, m.body)
             except Reject as exc:
@@ -98,27 +104,34 @@ class ModuleActor:
     async def finish_episode(self, ep: int, reward: dict, agreement: Agreement | None) -> None:
         """Agree (unless local), update, report to the world's barrier."""
         host = self.host
+        t_agree = time.perf_counter()
         if agreement is not None:
-            t_agree = time.perf_counter()
-            await self._agree(agreement)
-            self.agree_s = time.perf_counter() - t_agree
+            times = await self._rounds(agreement)
+            self.history = list(zip(times, agreement.estimates))
         with host.lock:
             r_used = self.core.update(ep, reward, agreement)
-        if self.ep % host.opts.checkpoint_every == 0 and self.mid == min(host.actors):
-            host.checkpoint()
+        mixing = self.core.theta_mixing(ep, reward)
+        if mixing is not None:
+            await self._rounds(mixing)
+            with host.lock:
+                self.core.mix(mixing)
+        self.agree_s = time.perf_counter() - t_agree
+        if self.ep % host.opts.checkpoint_every == 0 and all(a.ep == self.ep for a in host.actors.values()):
+            host.checkpoint(episode=self.ep)  # the last of this process's modules to finish the episode
         host.bus.flush()  # the last round's value goes out before the report that counts it
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1
         self.stats_out.put(self.core.report(r_used, rejects=host.rejects.total, agree_s=self.agree_s, sent=sent,
                                             agree_sent=self.agree_out.sent), ep=ep, t=0)
 
-    async def _agree(self, ag: Agreement) -> None:
+    async def _rounds(self, ag: Agreement | ThetaMixing) -> list[float]:
         """The rounds: sync waits for every neighbour's round-k value (deadline: the latest it has);
-        async only while some neighbour lags more than ``staleness`` rounds behind (docs/DESIGN.md §4)."""
+        async only while some neighbour lags more than ``staleness`` rounds behind (docs/DESIGN.md §4).
+        Returns the wall time before the first round and after each."""
         host, cfg = self.host, self.host.cfg
         times = [time.time()]
         t0 = time.perf_counter()
         while not ag.done(time.perf_counter() - t0):
-            k = ag.round
+            k = ag.wire_round
             self.agree_out.put(ag.outgoing(), ep=ag.episode, t=k)
             if cfg.mode == "sync":
                 await host.wait(self, lambda: host.inbox.has_round(ag.episode, k, ag.nbrs))
@@ -129,11 +142,11 @@ class ModuleActor:
                 ag.take_latest(host.inbox)
             host.inbox.prune(ag.episode)
             times.append(time.time())
-        self.history = list(zip(times, ag.estimates))
+        return times
 
     def ready(self) -> None:
         """Tell the world this module is subscribed and meshed."""
-        self.stats_out.put(READY_BODY, ep=0, t=0)
+        self.stats_out.put(READY_BODY, ep=self.ep, t=0)  # a resumed module is ready for its episode
 
 
 class ModuleHost:
@@ -146,7 +159,14 @@ class ModuleHost:
         self.rejects = RejectCounter(log)
         self.lock = threading.Lock()
         """Held while a module's learner is used: a turn answered on a zenoh thread, an update, a checkpoint."""
+        self.bounds = opts.wire_bounds(cfg)
+        self.seqs = SeqGuard()
+        """obs, reward and ctl arrive in order (reliable, no shim): their seqs must grow."""
+        self.agree_seqs = SeqGuard(window=1 << 12)
+        """agreement messages may be reordered by the delay shim, never repeated."""
+        self.out = out
         rng = np.random.default_rng(shim_seed(cfg.seed, min(ids)))
+        self.shim_rng = rng
         self.shim = Shim(parse_delay(opts.delay), opts.loss, rng, opts.per_link) \
             if (opts.delay != "0" or opts.loss > 0) else None
         self.actors = {mid: ModuleActor(mid, self) for mid in ids}
@@ -171,9 +191,11 @@ class ModuleHost:
                     raise Reject("sender", f"key {rec.key} names no module of this run")
                 floor = self.min_ep
                 m = decode(rec.payload, AGREE, run=run, senders={src}, min_ep=max(0, floor - 1),
-                           limits={"n_modules": self.n_modules})
+                           max_ep=floor + 1, limits={"n_modules": self.n_modules})
+                self.bounds.agree(m.body)
                 if m.ep < floor:
                     continue  # the last round of the previous episode, for another process's modules
+                self.agree_seqs.check(rec.key, m)
                 self.inbox.add(m.ep, src, m.t, m.body)
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
@@ -194,7 +216,10 @@ class ModuleHost:
         async for rec in self.ctl_in:
             floor = self.min_ep
             try:
-                m = decode(rec.payload, CTL, run=self.opts.run, senders={WORLD}, min_ep=max(0, floor - 1))
+                m = decode(rec.payload, CTL, run=self.opts.run, senders={WORLD}, min_ep=max(0, floor - 1),
+                           max_ep=floor + 1)
+                self.bounds.ctl(m.body)
+                self.seqs.check(rec.key, m)
             except Reject as exc:
                 self.rejects.add(exc, rec.key)
                 continue
@@ -216,6 +241,23 @@ class ModuleHost:
                 self.stopped.set()
                 return
 
+    async def wait_for_world(self) -> None:
+        """The world of this run computing this config, or JoinRefused saying what is there instead."""
+        run, digest = self.opts.run, config_digest(self.cfg)
+        if await self.bus.wait_alive(keys.world_config(run, digest), self.opts.startup_timeout):
+            return
+        where = f"at {self.opts.router or self.opts.endpoint}"
+        if await self.bus.alive_now(keys.alive_world(run)):
+            theirs = [k.rsplit("/", 1)[-1] for k in await self.bus.alive_now(keys.world_configs(run))]
+            raise JoinRefused(f"the world of run {run!r} {where} computes another config (digest "
+                              f"{', '.join(theirs) or '?'}, ours {digest}): start both with the same flags")
+        others = sorted(k.split("/")[1] for k in await self.bus.alive_now(keys.any_world()))
+        if others:
+            raise JoinRefused(f"the world {where} serves run {', '.join(map(repr, others))}, not {run!r}: "
+                              f"give the world's --run-id")
+        raise JoinRefused(f"no world service of run {run!r} {where} within {self.opts.startup_timeout}s "
+                          f"(is it running, with the same secret?)")
+
     async def wait_for_mesh(self) -> None:
         """Seeing every module's token means a direct session to every module process exists."""
         seen: set[str] = set()
@@ -235,9 +277,12 @@ class ModuleHost:
             presence.close()
             world.close()
 
-    def checkpoint(self) -> None:
+    def checkpoint(self, episode: int | None = None) -> None:
+        """The policies for the launcher to merge; at an episode checkpoint also the state to resume from."""
         with self.lock:
             save_parts(self.parts_path, self)
+            if episode is not None:
+                save_modules_checkpoint(self.out, self, episode)
 
 
 def save_parts(path: Path, host: ModuleHost) -> None:
@@ -253,16 +298,26 @@ def save_parts(path: Path, host: ModuleHost) -> None:
     write_atomic(path, buf.getvalue())
 
 
-async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: Path) -> str:
-    """Run the module actors ``ids`` until the world stops; their policies go to out/parts/."""
-    async with Bus(session_config(opts, ids)) as bus:
+class JoinRefused(RuntimeError):
+    """No world of this run and config to join; the message says what was found instead."""
+
+
+async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: Path, secret: str | None = None,
+                       resume: tuple[Path, int] | None = None) -> str:
+    """Run the module actors ``ids`` until the world stops; their policies go to out/parts/.
+    ``secret``: the run's (user/password authentication); ``resume=(checkpoint file, episode)``
+    starts them where a checkpoint left them (resume.py)."""
+    async with Bus(session_config(opts, ids, secret=secret)) as bus:
         with contextlib.ExitStack() as tokens:
             warm_up(cfg)
             host = ModuleHost(cfg, opts, ids, bus, out)
+            if resume is not None:
+                restore_modules(host, *resume)
             for mid in ids:
                 tokens.enter_context(bus.token(keys.alive_module(opts.run, mid)))
             tasks: list[asyncio.Task] = []
             try:
+                await host.wait_for_world()
                 await host.wait_for_mesh()
                 tasks = [asyncio.create_task(c) for c in (host.serve_agree(), host.serve_ctl(), host.watch_world())]
                 for actor in host.actors.values():
@@ -275,5 +330,6 @@ async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
                 for t in tasks:
                     t.cancel()
                 await asyncio.gather(*tasks, return_exceptions=True)
-                host.checkpoint()
+                if tasks:  # joined: what it learned is saved; a refused process writes nothing
+                    host.checkpoint()
             return host.stop_reason

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, replace
 
+from .config import RunConfig
 from .transport.config import check_endpoints
 from .transport.keys import check_run
+from .transport.messages import WireBounds
 from .transport.shim import parse_delay
 
 __all__ = ["ActorOptions", "ON_DEATH"]
@@ -19,9 +22,11 @@ class ActorOptions:
     """Endpoints, processes, deadlines and the delay/loss shim of one actor run."""
 
     run: str = "srmr"
-    """Run id: every key lives under srmr/<run>/."""
+    """Run id: every key lives under srmr/<run>/ (the default of hand-started processes;
+    launched runs take a fresh one, see :meth:`private`)."""
     endpoint: str = "tcp/127.0.0.1:7447"
-    """Where the world service listens; module processes connect to it (``srmr router``: where it listens)."""
+    """Where the world service listens; module processes connect to it (default of hand-started
+    processes; launched runs take a free port; ``srmr router``: where it listens)."""
     listen: str = ""
     """Where this process listens for the others (module processes: loopback, any port, if empty)."""
     router: str = ""
@@ -50,8 +55,12 @@ class ActorOptions:
     """Draw delays and losses per (sender, receiver key) link instead of globally."""
     on_death: str = "continue"
     """When a module dies: continue (its turns become NOP) or stop the run with a message."""
-    checkpoint_every: int = 50
-    """Episodes between metric checkpoints written by the world service."""
+    checkpoint_every: int = 10
+    """Episodes between checkpoints (metrics, policies, the state a resume needs); each costs the
+    new metrics rows and a few hundred KB of policies (docs/DESIGN.md §9)."""
+    value_bound: float = 0.0
+    """Largest |value| a reward or agreed value may have on the wire; 0: T, what a module can move in
+    an episode (srmr agree sets the largest initial value)."""
 
     def __post_init__(self) -> None:
         check_run(self.run)
@@ -66,11 +75,35 @@ class ActorOptions:
             raise ValueError(f"loss {self.loss}: a probability in [0, 1)")
         if self.procs < 1:
             raise ValueError(f"procs {self.procs}: need at least 1 module process")
+        if isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, int) \
+                or self.checkpoint_every < 1:
+            raise ValueError(f"checkpoint-every {self.checkpoint_every}: need a whole number of episodes >= 1")
         if self.on_death not in ON_DEATH:
             raise ValueError(f"on-death {self.on_death!r}: use continue or stop")
+        if not (math.isfinite(self.value_bound) and self.value_bound >= 0):
+            raise ValueError(f"value bound {self.value_bound}: need a finite number >= 0")
         for name in ("turn_deadline", "round_deadline", "barrier_deadline", "startup_timeout", "free_tick"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name.replace('_', '-')} {getattr(self, name)}: must be positive")
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name.replace('_', '-')} {value}: must be a positive, finite number")
+
+    def fresh(self) -> "ActorOptions":
+        """These options under a fresh run id, on a free loopback port (DESIGN §5)."""
+        from .private import fresh_run_id
+        from .transport.config import free_port
+
+        return self.replace(run=fresh_run_id(), endpoint=f"tcp/127.0.0.1:{free_port()}")
+
+    @classmethod
+    def private(cls, run: str | None = None, endpoint: str | None = None, **changes: object) -> "ActorOptions":
+        """Options of a launched run: a fresh run id and a free loopback port unless given."""
+        opts = cls(**changes).fresh()
+        return opts.replace(run=run or opts.run, endpoint=endpoint or opts.endpoint)
+
+    def wire_bounds(self, cfg: RunConfig) -> WireBounds:
+        """The float ranges receivers of this run accept (transport/messages.py)."""
+        return WireBounds(cfg.n_modules, cfg.steps, cfg.rounds, self.value_bound or float(cfg.steps),
+                          cfg.agreement == "push-sum")
 
     def replace(self, **changes: object) -> "ActorOptions":
         return replace(self, **changes)

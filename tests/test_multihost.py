@@ -1,4 +1,4 @@
-"""Runs spread over hosts (DESIGN §5): Linux network namespaces stand in for the hosts.
+"""Runs spread over hosts (docs/DESIGN.md §5): Linux network namespaces stand in for the hosts.
 
 The world runs on one host, the module processes on two others (ids 0-5 and 6-11), the router
 (star topology) on a fourth; everything is started by hand with ``srmr world`` / ``srmr modules``
@@ -19,13 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from netns import Lab, lab_or_skip
 
 from srmr_actors.config import RunConfig
 from srmr_actors.engine import train
 from srmr_actors.policy import load_policy
 from srmr_actors.transport.certs import make_certs
-
-from netns import Lab, lab_or_skip
 
 pytestmark = pytest.mark.timeout(420)
 

@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 
 import jsonschema
-
 import numpy as np
 import pytest
 from mcap.reader import make_reader

@@ -1,4 +1,4 @@
-"""srmr certs, TLS configs, access control and a user's Zenoh config, on loopback (DESIGN §5).
+"""srmr certs, TLS configs, access control and a user's Zenoh config, on loopback (docs/DESIGN.md §5).
 
 The same over several hosts, with whole runs, is in test_multihost.py.
 """
@@ -15,7 +15,7 @@ from cryptography import x509
 
 from srmr_actors.network import router_session_config, session_config
 from srmr_actors.options import ActorOptions
-from srmr_actors.transport.acl import access_control, role_grants
+from srmr_actors.transport.access import role_grants, tls_access
 from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.certs import Role, ids_label, load_certs, make_certs
 from srmr_actors.transport.config import Tls, free_port, zenoh_config
@@ -85,13 +85,14 @@ def test_grants_confine_each_role_to_its_keys():
     assert puts == ["srmr/r1/m/3/act", "srmr/r1/m/3/agree", "srmr/r1/m/3/stats",
                     "srmr/r1/m/4/act", "srmr/r1/m/4/agree", "srmr/r1/m/4/stats"]
     assert tokens == ["srmr/r1/alive/m/3", "srmr/r1/alive/m/4"]
-    assert role_grants(Role("world"), "r1") == (["srmr/r1/world/ctl", "srmr/r1/m/*/obs", "srmr/r1/m/*/reward"],
-                                                ["srmr/r1/alive/world"])
+    assert role_grants(Role("world"), "r1") == (["srmr/r1/world/ctl", "srmr/r1/m/*/obs", "srmr/r1/m/*/reward",
+                                                 "srmr/r1/@view/frame"],
+                                                ["srmr/r1/alive/world", "srmr/r1/alive/config/*"])
     assert role_grants(Role("recorder"), "r1") == ([], [])
 
 
 def test_access_control_denies_by_default_and_grants_by_common_name(certs):
-    acl = access_control(certs, "r1")
+    acl = tls_access(certs, "r1")
     assert acl["enabled"] and acl["default_permission"] == "deny"
     subjects = {s["id"]: s for s in acl["subjects"]}
     assert "recorder" not in subjects, "a recorder is granted nothing beyond subscribing"
@@ -181,7 +182,7 @@ def _tls(certs, role):
 
 async def test_tls_sessions_with_the_run_ca_exchange_data_and_others_cannot(certs, tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    acl = access_control(certs, "r1")
+    acl = tls_access(certs, "r1")
     listen = dict(tls=_tls(certs, "world"), access=acl)
     assert await _exchange(zenoh_config([endpoint], **listen),
                            zenoh_config(connect=[endpoint], tls=_tls(certs, [0, 1, 2]))) == 20

@@ -21,8 +21,12 @@ COMMAND_MODULES: tuple[str, ...] = ("tools.agree_cli", "tools.compare", "tools.e
 def _learn(args: argparse.Namespace) -> int:
     from .learn import learn
 
+    if args.resume:
+        learn(None, args.resume, resume=True, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
+        return 0
     learn(config_from_args(args), args.out, trials=args.trials, procs=args.procs,
-          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet, force=args.force)
+          init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet, force=args.force,
+          checkpoint_every=args.checkpoint_every)
     return 0
 
 
@@ -45,6 +49,10 @@ def _bench(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from .run import run
 
+    if args.resume:
+        run(None, None, args.resume, quiet=args.quiet, trace=args.trace, resume=True, view=args.view,
+            view_port=args.view_port)
+        return 0
     run(config_from_args(args), options_from_args(args), args.out, quiet=args.quiet, trace=args.trace,
         force=args.force, view=args.view, view_port=args.view_port)
     return 0
@@ -53,14 +61,15 @@ def _run(args: argparse.Namespace) -> int:
 def _world(args: argparse.Namespace) -> int:
     from .run import world_only
 
-    world_only(config_from_args(args), options_from_args(args), args.out)
+    world_only(config_from_args(args), options_from_args(args), args.out, secret_file=args.secret_file)
     return 0
 
 
 def _modules(args: argparse.Namespace) -> int:
     from .run import modules_only, parse_ids
 
-    modules_only(config_from_args(args), options_from_args(args), parse_ids(args.ids), args.out)
+    modules_only(config_from_args(args), options_from_args(args), parse_ids(args.ids), args.out,
+                 secret_file=args.secret_file)
     return 0
 
 
@@ -86,63 +95,86 @@ def _certs(args: argparse.Namespace) -> int:
 
 
 _NETWORK = ("listen", "router", "tls", "zenoh_config")
-_ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "mode", "staleness", "agree_time",
+_ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "mode", "staleness",
+              "agree_time",
               "agree_eps", "activation", "alpha",
               "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "seed")
 _RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01)
 
 
 def _actor_job(sub: argparse._SubParsersAction, name: str, help: str,
-               actor_flags: tuple[str, ...] | None = None) -> argparse.ArgumentParser:
+               actor_flags: tuple[str, ...] | None = None, **actor_defaults: object) -> argparse.ArgumentParser:
     """A subcommand of the actor engine: the run's learning flags (same defaults for run, world and
     modules, so that separately started processes agree) and the named ActorOptions flags (default: all)."""
     p = sub.add_parser(name, help=help)
     add_flags(p, _ACTOR_RUN, **_RUN_DEFAULTS)
     if actor_flags is None:
-        add_actor_flags(p)
+        add_actor_flags(p, **actor_defaults)
     else:
-        add_actor_flags(p, actor_flags)
+        add_actor_flags(p, actor_flags, **actor_defaults)
     return p
 
 
+def _secret_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--secret-file", metavar="FILE",
+                   help="the run's secret (srmr world creates FILE, mode 0600, if it does not exist; give "
+                        "srmr modules the same FILE); without it the run's sessions are not authenticated")
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line (the usage text is one --help away)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="srmr", description=__doc__)
+    parser = _Parser(prog="srmr", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("learn", help="learn in the in-process engine and write a results directory")
-    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "alpha", "alpha_schedule",
+    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "agree_eps", "alpha",
+                  "alpha_schedule",
                   "alpha_tau", "prescreen", "support", "support_rule", "growth", "seed"))
     p.add_argument("--trials", type=int, default=1, help="independent trials, seeds seed..seed+N-1 (default: 1)")
     p.add_argument("--procs", type=int, default=None, help="processes for the trials (default: one per core)")
     p.add_argument("--init-policy", metavar="NPZ", help="start from this policy's theta")
     p.add_argument("--freeze-init", action="store_true", help="freeze the rows the initial policy gives (non-zero)")
     p.add_argument("--out", default="results/learn", help="results directory (default: results/learn)")
+    p.add_argument("--checkpoint-every", type=int, default=1000, metavar="E",
+                   help="episodes between checkpoints of a single trial (default: 1000)")
+    p.add_argument("--resume", metavar="DIR", help="continue the interrupted trial in DIR from its last checkpoint "
+                                                    "(its own config; other flags are ignored)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     add_out_flags(p)
     p.set_defaults(func=_learn)
 
     p = _actor_job(sub, "run", "the main job: world service and module processes over Zenoh",
-                   tuple(f for f in ACTOR_FLAGS if f not in ("listen", "router")))
+                   tuple(f for f in ACTOR_FLAGS if f not in ("listen", "router")), run=None, endpoint=None)
     p.add_argument("--out", default="results/run", help="results directory (default: results/run)")
     p.add_argument("--trace", metavar="FILE", help="record every message of the run to this MCAP file")
     p.add_argument("--view", action="store_true", help="serve the live view (a page on 127.0.0.1) beside the run "
                    "and print its address")
     p.add_argument("--view-port", type=int, default=0, metavar="PORT", help="the live view's port (default: a free one)")
+    p.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR from its last checkpoint "
+                                                    "(its own config and options; other flags are ignored)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     add_out_flags(p)
     p.set_defaults(func=_run)
 
     p = _actor_job(sub, "world", "the world service alone (module processes started with srmr modules)",
                    ("run", "endpoint", *_NETWORK, "procs", "turn_deadline", "barrier_deadline", "startup_timeout",
-                    "on_death"))
+                    "on_death", "checkpoint_every"))
     p.add_argument("--out", default="results/world", help="results directory (default: results/world)")
+    _secret_flag(p)
     p.set_defaults(func=_world)
 
     p = _actor_job(sub, "modules", "host some module actors, connecting to a world service",
                    ("run", "endpoint", *_NETWORK, "round_deadline", "startup_timeout", "delay", "loss",
-                    "per_link"))
+                    "per_link", "checkpoint_every"))
     p.add_argument("--ids", required=True, help="module ids to host, e.g. 0-7 or 0,2,4")
     p.add_argument("--out", default="results/world", help="where the policies go (parts/; default: results/world)")
+    _secret_flag(p)
     p.set_defaults(func=_modules)
 
     p = sub.add_parser("router", help="a bare Zenoh router for runs spread over several hosts")
@@ -197,10 +229,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from srmr_actors.launcher import RunFailed
+
     try:
         args = apply_config_file(parser, argv, args)
         return int(args.func(args) or 0)
-    except (ValueError, RuntimeError, TimeoutError, OSError) as exc:
+    except RunFailed as exc:  # the run started and failed: its results so far are written
+        print(f"srmr {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        where = f" ({exc.filename})" if exc.filename else ""
+        parser.exit(2, f"srmr {args.command}: error: {exc.strerror or exc}{where}\n")
+    except (ValueError, RuntimeError, TimeoutError) as exc:
         parser.exit(2, f"srmr {args.command}: error: {exc}\n")
     except KeyboardInterrupt:
         print(f"srmr {args.command}: interrupted", file=sys.stderr)

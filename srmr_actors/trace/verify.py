@@ -48,6 +48,7 @@ from srmr_actors.transport.codec import (
     encode,
 )
 from srmr_actors.transport.messages import SCHEMAS
+
 from .header import unpack
 from .reader import Trace
 
@@ -67,6 +68,7 @@ class Divergence:
 
     key: str
     ep: int
+    """The message's ``ep`` on the wire (from 0); printed counted from 1, as in metrics.csv."""
     t: int
     seq: int
     field: str
@@ -75,7 +77,7 @@ class Divergence:
     replayed: str
 
     def __str__(self) -> str:
-        return (f"first divergence on {self.key} (episode {self.ep}, t {self.t}, seq {self.seq}): "
+        return (f"first divergence on {self.key} (episode {self.ep + 1}, t {self.t}, seq {self.seq}): "
                 f"field {self.field}: recorded {self.recorded}, replayed {self.replayed}")
 
 
@@ -226,9 +228,15 @@ def _module(recs: list[_Rec], cfg: RunConfig, run: str, mid: int, episodes: int)
             elif r.kind == "reward":
                 agreement = core.agreement(m.ep, m.body)
                 while agreement is not None and not agreement.done():
-                    out.put(k_agree, mid, agreement.outgoing(), ep=m.ep, t=agreement.round)
+                    out.put(k_agree, mid, agreement.outgoing(), ep=m.ep, t=agreement.wire_round)
                     agreement.take_round(inbox)
                 r_used = core.update(m.ep, m.body, agreement)
+                mixing = core.theta_mixing(m.ep, m.body)
+                while mixing is not None and not mixing.done():
+                    out.put(k_agree, mid, mixing.outgoing(), ep=m.ep, t=mixing.wire_round)
+                    mixing.take_round(inbox)
+                if mixing is not None:
+                    core.mix(mixing)
                 n_agree = out.seq.get(k_agree, 0)
                 sent = out.seq.get(k_act, 0) + n_agree + out.seq[k_stats] + 1
                 out.put(k_stats, mid, core.report(r_used, rejects=0, agree_s=0.0, sent=sent, agree_sent=n_agree),
