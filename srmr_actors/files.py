@@ -53,7 +53,7 @@ def write_json(path: str | Path, obj: object) -> Path:
     return write_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def _csv_text(columns: Mapping[str, Sequence | np.ndarray], start: int = 0, header: bool = True) -> str:
+def _csv_text(columns: Mapping[str, Sequence | np.ndarray], header: bool = True) -> str:
     names = list(columns)
     lengths = {len(v) for v in columns.values()}
     if len(lengths) != 1:
@@ -62,7 +62,7 @@ def _csv_text(columns: Mapping[str, Sequence | np.ndarray], start: int = 0, head
     w = csv.writer(buf, lineterminator="\n")
     if header:
         w.writerow(names)
-    for row in list(zip(*(columns[k] for k in names)))[start:]:
+    for row in zip(*(columns[k] for k in names)):
         w.writerow([f"{v:.6g}" if isinstance(v, (float, np.floating)) else v for v in row])
     return buf.getvalue()
 
@@ -72,20 +72,17 @@ def write_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray]) ->
     return write_atomic(path, _csv_text(columns))
 
 
-def append_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray], written: int) -> int:
-    """Add rows ``written:`` of ``columns`` to the CSV at ``path`` (the whole file, atomically, when
-    ``written`` is 0), so a frequent checkpoint costs its new rows, not the whole history; flushed to
-    disk. Returns the rows the file now holds. A crash mid-append can leave a partial last line,
-    which readers of a checkpointed run ignore (``read_csv_rows``)."""
-    rows = len(next(iter(columns.values()))) if columns else 0
-    if written == 0:
-        write_csv(path, columns)
-        return rows
+def append_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray], *, fresh: bool) -> Path:
+    """Add the rows of ``columns`` to the CSV at ``path`` (``fresh``: start it, with the header,
+    atomically), so a frequent checkpoint costs its new rows, not the whole history; flushed to disk.
+    A crash mid-append can leave a partial last line, which ``read_csv_rows`` drops."""
+    if fresh:
+        return write_csv(path, columns)
     with open(path, "a") as f:
-        f.write(_csv_text(columns, written, header=False))
+        f.write(_csv_text(columns, header=False))
         f.flush()
         os.fsync(f.fileno())
-    return rows
+    return Path(path)
 
 
 def read_csv_rows(path: str | Path, limit: int | None = None) -> list[dict[str, str]]:

@@ -95,14 +95,17 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
 
     def checkpoint(world) -> None:
         recs = world.records
-        written = state.get("written", 0) if state.get("written", 0) <= len(recs) else 0
-        state["written"] = append_csv(out_dir / "metrics.csv", {
-            "episode": [r.episode for r in recs], "reward": [r.reward for r in recs],
-            "agreed_reward": [r.agreed_reward for r in recs], "wall_s": [r.wall_s for r in recs],
-            "play_s": [r.play_s for r in recs], "agree_s": [r.agree_s for r in recs],
-            "module_messages": [r.module_msgs for r in recs], "agree_messages": [r.agree_msgs for r in recs],
-            "missed_turns": [r.missed for r in recs], "alive": [r.alive for r in recs],
-        }, written)
+        written = state.get("written", 0)
+        fresh = not 0 < written <= len(recs)  # a new file, or records replaced (a resumed world)
+        new = recs if fresh else recs[written:]
+        append_csv(out_dir / "metrics.csv", {
+            "episode": [r.episode for r in new], "reward": [r.reward for r in new],
+            "agreed_reward": [r.agreed_reward for r in new], "wall_s": [r.wall_s for r in new],
+            "play_s": [r.play_s for r in new], "agree_s": [r.agree_s for r in new],
+            "module_messages": [r.module_msgs for r in new], "agree_messages": [r.agree_msgs for r in new],
+            "missed_turns": [r.missed for r in new], "alive": [r.alive for r in new],
+        }, fresh=fresh)
+        state["written"] = len(recs)
         write_json(out_dir / "world.json", {
             "episodes_done": len(recs), "stop_reason": world.stop_reason, "rejects": world.rejects.as_dict(),
             "module_rejects": sum(world.module_rejects.values()), "messages_sent": world.messages_sent,

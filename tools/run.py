@@ -86,6 +86,9 @@ def _resume(out: Path):
         raise ValueError(f"{out}: no config.json, so no run to resume") from None
     except (KeyError, TypeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{out}/config.json is not an srmr run's ({type(exc).__name__}: {exc})") from None
+    world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
+    if world.get("stop_reason") == "finished" and world.get("episodes_done") == cfg.episodes:
+        raise ValueError(f"{out} holds a finished run ({cfg.episodes} episodes): nothing to resume")
     if not opts.router and not opts.listen:
         opts = opts.fresh()
     return cfg, opts, resume_point(out, split_ids(cfg.n_modules, opts.procs))
