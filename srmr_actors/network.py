@@ -1,6 +1,6 @@
 """How one process of an actor run joins it: endpoints by topology and role, TLS identity, access control.
 
-Two topologies (DESIGN §5, docs/DEPLOY.md):
+Two topologies (docs/DESIGN.md §5, docs/DEPLOY.md):
 
 - **mesh** (no ``router``): the world listens on ``endpoint``; every other process connects to it
   and listens on ``listen`` (default: loopback, any port), where the others reach it directly
@@ -25,7 +25,7 @@ from .transport.acl import access_control
 from .transport.certs import Role, RunCerts, load_certs
 from .transport.config import Tls, zenoh_config
 
-__all__ = ["session_config", "router_session_config", "role_of"]
+__all__ = ["role_of", "router_session_config", "session_config"]
 
 Who = str | Sequence[int]
 """A service role's name (``world``, ``recorder``, ``replay``) or the module ids a process hosts."""

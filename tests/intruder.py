@@ -23,7 +23,6 @@ from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.codec import WORLD, Header, encode
 from srmr_actors.transport.config import Tls, zenoh_config
 
-
 OWN_SEQ = 10**12
 """The intruder numbers its messages from here, to tell them from the run's."""
 

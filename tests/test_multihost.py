@@ -19,13 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from netns import Lab, lab_or_skip
 
 from srmr_actors.config import RunConfig
 from srmr_actors.engine import train
 from srmr_actors.policy import load_policy
 from srmr_actors.transport.certs import make_certs
-
-from netns import Lab, lab_or_skip
 
 pytestmark = pytest.mark.timeout(420)
 
@@ -71,7 +70,7 @@ class SplitRun:
         self.address = addresses
         self.certs = tmp / "certs"
         if tls:
-            make_certs(self.certs, [list(range(0, 6)), list(range(6, 12))], sans=list(addresses.values()))
+            make_certs(self.certs, [list(range(6)), list(range(6, 12))], sans=list(addresses.values()))
         self.world_endpoint = f"tcp/{addresses['w']}:{PORT}"
         self.net = ["--run-id", self.run_id, *(["--tls", str(self.certs)] if tls else [])]
         if router:

@@ -15,7 +15,7 @@ __all__ = ["register", "source_of", "view", "view_process"]
 
 
 def source_of(target: str | None, endpoint: str | None, run: str | None, timeout: float = 10.0,
-              network: ActorOptions = ActorOptions()):
+              network: ActorOptions | None = None):
     """What to show: a trace file, a results directory's run (its config.json names the run id and
     endpoint), or ``--endpoint`` with ``--run-id`` (found through the world's token when omitted).
     ``network``: the run's router, certificates and Zenoh config file (docs/DEPLOY.md)."""

@@ -1,4 +1,4 @@
-"""Zenoh access control that confines each role of a TLS run to its own keys (DESIGN §5).
+"""Zenoh access control that confines each role of a TLS run to its own keys (docs/DESIGN.md §5).
 
 Zenoh checks a message where it *enters* a process (ingress), against the common name (CN) of the
 certificate of the link it came in on. So every process of a run carries the same rules for every

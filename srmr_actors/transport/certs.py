@@ -26,7 +26,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-__all__ = ["Role", "RunCerts", "make_certs", "load_certs", "ids_label", "SERVICE_ROLES"]
+__all__ = ["SERVICE_ROLES", "Role", "RunCerts", "ids_label", "load_certs", "make_certs"]
 
 SERVICE_ROLES = ("world", "recorder", "replay", "router")
 """Roles every run has besides its module processes."""
@@ -154,7 +154,7 @@ def make_certs(directory: str | Path, module_ids: Sequence[Sequence[int]], *, sa
         if not address or any(c in address for c in " /:") and not _is_ip(address):
             raise ValueError(f"SAN {address!r}: use an IP address or a host name")
     directory.mkdir(parents=True, exist_ok=True)
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     start, end = now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=days)
 
     ca_key = ec.generate_private_key(ec.SECP256R1())

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "Tls", "free_port", "zenoh_config", "check_endpoints", "as_tls"]
+__all__ = ["DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "free_port", "zenoh_config"]
 
 log = logging.getLogger("srmr.transport")
 

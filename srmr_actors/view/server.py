@@ -44,11 +44,12 @@ class LiveSource:
 
     endpoint: str
     run: str
-    network: ActorOptions = ActorOptions()
+    network: ActorOptions | None = None
     """The run's router, certificates (the view shows the recorder's) and Zenoh config file."""
 
     def session(self) -> zenoh.Config:
-        return session_config(self.network.replace(run=self.run, endpoint=self.endpoint), "recorder")
+        return session_config((self.network or ActorOptions()).replace(run=self.run, endpoint=self.endpoint),
+                              "recorder")
 
 
 @dataclass(frozen=True)
@@ -58,8 +59,9 @@ class TraceSource:
     path: Path
 
 
-async def find_run(endpoint: str, timeout: float, network: ActorOptions = ActorOptions()) -> str:
+async def find_run(endpoint: str, timeout: float, network: ActorOptions | None = None) -> str:
     """The run id of the world service reachable at ``endpoint`` (through its liveliness token)."""
+    network = network or ActorOptions()
     if network.tls:
         raise ValueError("with --tls give the run id (--run-id): the run's access control names it")
     async with Bus(session_config(network.replace(endpoint=endpoint), "recorder")) as bus:
