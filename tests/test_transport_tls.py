@@ -205,3 +205,10 @@ def test_srmr_certs_splits_modules_as_srmr_run_does(tmp_path):
     again = subprocess.run([sys.executable, "-m", "tools.cli", "certs", str(tmp_path / "c")],
                            capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert again.returncode == 2 and again.stderr.count("\n") == 1 and "already holds" in again.stderr
+
+
+async def test_sessions_over_a_users_zenoh_config_talk(tmp_path):
+    user = tmp_path / "mine.json5"
+    user.write_text("{ transport: { link: { tx: { lease: 5000 } } }, listen: { endpoints: ['tcp/[::]:0'] } }")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    assert await _exchange(zenoh_config([endpoint], base=user), zenoh_config(connect=[endpoint], base=user)) == 20
