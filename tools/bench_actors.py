@@ -14,7 +14,7 @@ from srmr_actors.launcher import run_actors, split_ids
 from srmr_actors.options import ActorOptions
 from srmr_actors.transport.certs import make_certs
 from srmr_actors.transport.config import Tls, free_port
-from srmr_actors.transport.pingpong import measure_round_trip
+from srmr_actors.transport.pingpong import RoundTrip, measure_round_trip
 
 __all__ = ["bench_actors", "critical_path_exchanges"]
 
@@ -42,21 +42,22 @@ def _timed_run(cfg: RunConfig, procs: int, tls: bool) -> dict:
             "msgs_per_s": msgs / max(result.seconds, 1e-9), "seconds": result.seconds}
 
 
-def _round_trip(tls: bool) -> float:
+def _round_trip(tls: bool) -> RoundTrip:
     if not tls:
-        return measure_round_trip(2000).median
+        return measure_round_trip(2000)
     with tempfile.TemporaryDirectory() as d:
         certs = make_certs(Path(d), [[0]])
         cert, key = certs.files(certs.role("world"))
-        return measure_round_trip(2000, tls=Tls(certs.ca, cert, key)).median
+        return measure_round_trip(2000, tls=Tls(certs.ca, cert, key))
 
 
 def bench_actors(episodes: int = 8, procs: int = 2, tls: bool = False) -> None:
     """``tls``: every link mutual TLS with the run's access control, as ``srmr run --tls`` (the
     certificates are made for the bench)."""
-    rtt = _round_trip(tls)
+    trip = _round_trip(tls)
+    rtt = trip.median
     print(f"raw Zenoh round trip{' over mutual TLS' if tls else ''} (z_ping/z_pong style, plain callbacks): "
-          f"median {rtt * 1e6:.0f} us")
+          f"median {rtt * 1e6:.0f} us, CPU of both processes {trip.cpu * 1e6:.0f} us per round trip")
     print(f"{'run':>28} {'episode ms':>10} {'crit. path ms':>13} {'ratio':>6} {'round ms':>8} "
           f"{'round/RTT':>9} {'msgs/s':>8}")
     cases = [

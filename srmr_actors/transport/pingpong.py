@@ -41,6 +41,9 @@ class RoundTrip:
     median: float
     p90: float
     mean: float
+    cpu: float
+    """CPU seconds both processes spent per round trip (two messages), zenoh's threads included:
+    what a busy machine's other jobs change least."""
 
 
 def _pong(port: int, parent: Connection, tls: Tls | None = None) -> None:
@@ -48,9 +51,11 @@ def _pong(port: int, parent: Connection, tls: Tls | None = None) -> None:
     with zenoh.open(zenoh_config(listen=[f"tcp/127.0.0.1:{port}"], tls=tls)) as session:
         pub = session.declare_publisher(_PONG, congestion_control=zenoh.CongestionControl.BLOCK)
         session.declare_subscriber(_PING, lambda sample: pub.put(sample.payload))
+        cpu = time.process_time()
         parent.send("ready")
-        with contextlib.suppress(EOFError):
-            parent.recv()
+        with contextlib.suppress(EOFError, BrokenPipeError):
+            parent.recv()  # "cpu?" once the pings are done
+            parent.send(time.process_time() - cpu)
 
 
 def _watch(session: zenoh.Session, pong: BaseProcess, progress: list[float], done: threading.Event) -> None:
@@ -61,8 +66,9 @@ def _watch(session: zenoh.Session, pong: BaseProcess, progress: list[float], don
             return
 
 
-def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, tls: Tls | None) -> list[int]:
-    """Ping side, as z_ping: put, then block in the subscriber channel's recv for the echo."""
+def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, tls: Tls | None) -> tuple[list[int], float]:
+    """Ping side, as z_ping: put, then block in the subscriber channel's recv for the echo; also the
+    CPU seconds this process spent on all the pings."""
     matched = threading.Event()
     done = threading.Event()
     progress = [time.monotonic()]
@@ -76,6 +82,7 @@ def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, tls: Tls
         watchdog.start()
         data = bytes(i % 10 for i in range(size))
         samples = []
+        cpu = time.process_time()
         try:
             for i in range(warmup + n):
                 progress[0] = time.monotonic()
@@ -90,7 +97,7 @@ def _ping(port: int, n: int, warmup: int, size: int, pong: BaseProcess, tls: Tls
         finally:
             done.set()
             watchdog.join()
-        return samples
+        return samples, time.process_time() - cpu
 
 
 def measure_round_trip(
@@ -118,7 +125,11 @@ def measure_round_trip(
             if not pong.is_alive() or time.monotonic() > deadline:
                 raise RuntimeError(f"pong process is not ready on port {port} (exit code {pong.exitcode})")
         here.recv()
-        samples = _ping(port, n, warmup, size, pong, tls)
+        samples, ping_cpu = _ping(port, n, warmup, size, pong, tls)
+        here.send("cpu?")
+        if not here.poll(_ECHO_TIMEOUT):
+            raise RuntimeError("pong process did not report its CPU time")
+        pong_cpu = float(here.recv())
     finally:
         here.close()  # pong's recv() ends with EOFError: it closes its session and exits
         pong.join(2.0)
@@ -131,4 +142,5 @@ def measure_round_trip(
         median=statistics.median(seconds),
         p90=seconds[math.ceil(0.9 * n) - 1],  # nearest rank
         mean=statistics.fmean(seconds),
+        cpu=(ping_cpu + pong_cpu) / (warmup + n),
     )
