@@ -24,6 +24,7 @@ from netns import Lab, lab_or_skip
 from srmr_actors.config import RunConfig
 from srmr_actors.engine import train
 from srmr_actors.policy import load_policy
+from srmr_actors.trace.reader import recording_summary
 from srmr_actors.transport.certs import make_certs
 
 pytestmark = pytest.mark.timeout(420)
@@ -60,18 +61,23 @@ def expected() -> np.ndarray:
 
 
 class SplitRun:
-    """One run with the world, two module processes and (star) a router on separate hosts."""
+    """One run with the world, two module processes and (star) a router on separate hosts; with
+    ``recorder``, a recorder on a host of its own that the module processes bootstrap through (the
+    way docs/DEPLOY.md records a mesh from its first message)."""
 
-    def __init__(self, lab: Lab, tmp: Path, *, router: bool, tls: bool, startup: float = 120.0) -> None:
+    def __init__(self, lab: Lab, tmp: Path, *, router: bool, tls: bool, startup: float = 120.0,
+                 recorder: bool = False) -> None:
         self.lab, self.tmp, self.router = lab, tmp, router
         self.log_of: dict[int, Path] = {}
         self.run_id = f"mh{uuid.uuid4().hex[:8]}"
-        addresses = {h: lab.host(h) for h in ("w", "a", "b", *(["r"] if router else []))}
+        hosts = ("w", "a", "b", *(["r"] if router else []), *(["c"] if recorder else []))
+        addresses = {h: lab.host(h) for h in hosts}
         self.address = addresses
         self.certs = tmp / "certs"
         if tls:
             make_certs(self.certs, [list(range(6)), list(range(6, 12))], sans=list(addresses.values()))
         self.world_endpoint = f"tcp/{addresses['w']}:{PORT}"
+        bootstrap = self.world_endpoint
         self.net = ["--run-id", self.run_id, *(["--tls", str(self.certs)] if tls else [])]
         if router:
             self.net += ["--router", f"tcp/{addresses['r']}:{PORT}"]
@@ -81,9 +87,15 @@ class SplitRun:
         self.world = self.start("w", ["world", *_config_flags(CFG), *self.net, "--endpoint", self.world_endpoint,
                                       "--procs", "2", *deadlines, "--turn-deadline", "30", "--barrier-deadline",
                                       "60", "--out", str(tmp / "w")])
+        self.recorder = None
+        if recorder:
+            bootstrap = f"tcp/{addresses['c']}:{PORT}"
+            self.recorder = self.start("c", ["record", *self.net, "--endpoint", self.world_endpoint,
+                                             *([] if router else ["--listen", bootstrap]),
+                                             "--trace", str(tmp / "trace.mcap")])
         self.modules = [
             self.start(h, ["modules", "--ids", ids, *_config_flags(CFG), *self.net, "--endpoint",
-                           self.world_endpoint, *([] if router else ["--listen", f"tcp/{addresses[h]}:0"]),
+                           bootstrap, *([] if router else ["--listen", f"tcp/{addresses[h]}:0"]),
                            *deadlines, "--round-deadline", "30", "--out", str(tmp / h)])
             for h, ids in zip(("a", "b"), BLOCKS)]
 
@@ -127,6 +139,20 @@ def test_split_run_learns_what_the_in_process_engine_learns(lab, tmp_path, expec
     for i in range(CFG.n_modules):
         assert np.array_equal(theta[i], expected[i]), f"module {i} differs"
     assert (tmp_path / "w" / "learning_curve.png").is_file() and (tmp_path / "w" / "config.json").is_file()
+
+
+@pytest.mark.parametrize("router", [False, True], ids=["mesh", "router"])
+def test_a_recorder_on_its_own_host_records_every_message_of_a_tls_run(lab, tmp_path, expected, router):
+    run = SplitRun(lab, tmp_path, router=router, tls=True, recorder=True)
+    world = run.finish()
+    assert world["stop_reason"] == "finished" and np.array_equal(run.theta(), expected), run.logs()
+    run.recorder.wait(60)
+    summary = recording_summary(tmp_path / "trace.mcap")
+    assert run.recorder.returncode == 0 and summary, run.logs()
+    assert summary["missing"] == 0 and summary["dropped_by_recorder"] == 0 and summary["undecodable"] == 0, summary
+    kinds = {key.rsplit("/", 1)[-1] for key in summary["keys"]}
+    assert {"ctl", "obs", "act", "reward", "agree", "stats"} <= kinds, kinds
+    assert summary["messages"] > 1000, summary
 
 
 def _intrude(run: SplitRun, mode: str, **extra: str) -> subprocess.Popen:

@@ -78,7 +78,8 @@ def view_process(opts_json: str, port: int, ready) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    network = ActorOptions(router=args.router or "", tls=args.tls or "", zenoh_config=args.zenoh_config or "")
+    network = ActorOptions(listen=args.listen or "", router=args.router or "", tls=args.tls or "",
+                           zenoh_config=args.zenoh_config or "")
     view(source_of(args.target, args.endpoint, args.run, args.timeout, network), args.port)
     return 0
 
@@ -91,7 +92,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--endpoint", metavar="tcp/IP:PORT", help="the running world's endpoint")
     p.add_argument("--run", "--run-id", dest="run", metavar="ID",
                    help="the run id (default: the run whose world answers at --endpoint)")
-    add_actor_flags(p, ("router", "tls", "zenoh_config"))
+    add_actor_flags(p, ("listen", "router", "tls", "zenoh_config"))
     p.add_argument("--port", type=int, default=0, help="the page's port on 127.0.0.1 (default: a free one)")
     p.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the world when looking up the run id (default: 10)")
