@@ -38,7 +38,7 @@ def _bench(args: argparse.Namespace) -> int:
 
     if args.tls and not args.actors:
         raise ValueError("--tls times the actor engine over TLS; add --actors")
-    bench(modules=args.modules, episodes=args.episodes, actors=args.actors, tls=args.tls)
+    bench(modules=args.modules, episodes=args.episodes, actors=args.actors, tls=args.tls, json_path=args.json)
     return 0
 
 
@@ -186,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time the actor engine over Zenoh")
     p.add_argument("--tls", action="store_true",
                    help="with --actors: every link mutual TLS with access control (certificates made for the bench)")
+    p.add_argument("--json", metavar="FILE", help="write the actor figures as JSON (with --actors)")
     p.set_defaults(func=_bench)
 
     for name in COMMAND_MODULES:
