@@ -11,7 +11,8 @@ from world import Lattice, Shape, reference_action, rollout
 from world.actions import N_ACTIONS
 from world.episode import STUCK_WINDOW, Rollout
 
-from .config import RunConfig
+from .agreement import second_eigenvalue
+from .config import AGREEING, RunConfig
 from .gaps import decide, exp_table
 from .streams import module_rng, world_rng
 
@@ -25,6 +26,12 @@ class Evaluation:
     displacement: np.ndarray
     stuck: np.ndarray
     last: Rollout
+    policy_tv: float = float("nan")
+    """Between-module policy distance: at each test decision, the total-variation distance between two
+    modules' action distributions there, mean over module pairs and decisions (nan for one shared table)."""
+    final_lambda2: float = float("nan")
+    """|lambda_2| of the agreement matrix on the lattice each run ends in, mean over the runs (the
+    matrix an agreeing learner mixes with after such an episode; nan for learners that do not agree)."""
 
     @property
     def mean(self) -> float:
@@ -44,21 +51,33 @@ class Evaluation:
                 f"stuck {self.n_stuck}/{len(self.stuck)}")
 
 
-def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Generator]) -> Callable:
-    """Sample as learned: module i uses its own row table (or the shared one) and its own stream."""
+def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Generator],
+                   spread: list[float] | None = None) -> Callable:
+    """Sample as learned: module i uses its own row table (or the shared one) and its own stream.
+
+    With ``spread``, every decision also appends the mean pairwise total-variation distance between
+    the modules' action distributions at that observation and mask (per-module tables only)."""
     expt = exp_table(theta)
     probs = np.empty(N_ACTIONS)
     all_legal = np.ones(N_ACTIONS, dtype=np.bool_)
+    pairs = np.triu_indices(theta.shape[0], 1)
 
     def choose(i: int, obs: int, mask: np.ndarray) -> int:
         g = 0 if theta.shape[0] == 1 else i
-        return int(decide(theta, expt, g, obs, mask if prescreen else all_legal, rngs[i].random(), probs))
+        used = mask if prescreen else all_legal
+        if spread is not None and theta.shape[0] > 1:
+            logits = np.where(used, theta[:, obs], -np.inf)
+            p = np.exp(logits - logits.max(axis=1, keepdims=True))
+            p /= p.sum(axis=1, keepdims=True)
+            spread.append(float(0.5 * np.abs(p[pairs[0]] - p[pairs[1]]).sum(axis=1).mean()))
+        return int(decide(theta, expt, g, obs, used, rngs[i].random(), probs))
 
     return choose
 
 
-def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int) -> Evaluation:
-    disp, stuck = [], []
+def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int,
+          spread: list[float] | None = None) -> Evaluation:
+    disp, stuck, lam = [], [], []
     last = None
     wrng = world_rng(seed)
     rngs = [module_rng(seed, i) for i in range(shape.n)]
@@ -68,7 +87,10 @@ def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps
         last = rollout(lattice, choose, steps, wrng)
         disp.append(last.reward)
         stuck.append(steps > STUCK_WINDOW and last.stuck)  # shorter runs have no last-10-steps window
-    return Evaluation(np.array(disp), np.array(stuck), last)
+        if cfg.learner in AGREEING:
+            lam.append(second_eigenvalue(cfg.agreement, last.frames[-1]))
+    return Evaluation(np.array(disp), np.array(stuck), last, float(np.mean(spread)) if spread else float("nan"),
+                      float(np.mean(lam)) if lam else float("nan"))
 
 
 def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps: int | None = None,
@@ -77,8 +99,9 @@ def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps:
     shape = shape or cfg.final_shape
     if theta.shape[0] not in (1, shape.n):
         raise ValueError(f"policy has {theta.shape[0]} tables; shape {shape.name} has {shape.n} modules")
-    return _runs(shape, cfg, lambda rngs: policy_chooser(theta, cfg.prescreen, rngs), runs,
-                 steps or cfg.steps, seed)
+    spread: list[float] = []
+    return _runs(shape, cfg, lambda rngs: policy_chooser(theta, cfg.prescreen, rngs, spread), runs,
+                 steps or cfg.steps, seed, spread)
 
 
 def evaluate_gait(cfg: RunConfig, *, runs: int = 10, steps: int | None = None, seed: int = 0,

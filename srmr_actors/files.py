@@ -6,12 +6,33 @@ import csv
 import io
 import json
 import os
+import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_atomic", "write_json", "write_csv"]
+__all__ = ["write_atomic", "write_json", "write_csv", "append_csv", "read_csv_rows", "check_writable"]
+
+MIN_FREE_BYTES = 64 << 20
+"""Free space a results directory needs before a run starts (policies and checkpoints are a few MiB)."""
+
+
+def check_writable(out: str | Path, min_free: int = MIN_FREE_BYTES) -> Path:
+    """Create ``out`` if needed and prove a file can be written there, before any work starts;
+    ValueError with one line (a file in the way, no permission, a full disk) otherwise."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"results directory {out} is an existing file; choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / ".srmr-write-test", b"ok").unlink()
+        free = shutil.disk_usage(out).free
+    except OSError as exc:
+        raise ValueError(f"results directory {out} is not writable: {exc.strerror}") from None
+    if free < min_free:
+        raise ValueError(f"results directory {out}: only {free >> 20} MiB free, need {min_free >> 20} MiB")
+    return out
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> Path:
@@ -19,8 +40,12 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
+    try:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:  # a full disk or an interrupt: no .tmp survives
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
@@ -28,15 +53,45 @@ def write_json(path: str | Path, obj: object) -> Path:
     return write_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
-def write_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray]) -> Path:
-    """One row per index of equally long columns."""
+def _csv_text(columns: Mapping[str, Sequence | np.ndarray], start: int = 0, header: bool = True) -> str:
     names = list(columns)
     lengths = {len(v) for v in columns.values()}
     if len(lengths) != 1:
         raise ValueError(f"csv columns differ in length: { {k: len(v) for k, v in columns.items()} }")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(names)
-    for row in zip(*(columns[k] for k in names)):
+    if header:
+        w.writerow(names)
+    for row in list(zip(*(columns[k] for k in names)))[start:]:
         w.writerow([f"{v:.6g}" if isinstance(v, (float, np.floating)) else v for v in row])
-    return write_atomic(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray]) -> Path:
+    """One row per index of equally long columns."""
+    return write_atomic(path, _csv_text(columns))
+
+
+def append_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray], written: int) -> int:
+    """Add rows ``written:`` of ``columns`` to the CSV at ``path`` (the whole file, atomically, when
+    ``written`` is 0), so a frequent checkpoint costs its new rows, not the whole history; flushed to
+    disk. Returns the rows the file now holds. A crash mid-append can leave a partial last line,
+    which readers of a checkpointed run ignore (``read_csv_rows``)."""
+    rows = len(next(iter(columns.values()))) if columns else 0
+    if written == 0:
+        write_csv(path, columns)
+        return rows
+    with open(path, "a") as f:
+        f.write(_csv_text(columns, written, header=False))
+        f.flush()
+        os.fsync(f.fileno())
+    return rows
+
+
+def read_csv_rows(path: str | Path, limit: int | None = None) -> list[dict[str, str]]:
+    """The complete rows of a CSV (a partial last line left by a crash is dropped), at most ``limit``."""
+    text = Path(path).read_text()
+    if not text.endswith("\n"):
+        text = text[:text.rfind("\n") + 1]
+    rows = list(csv.DictReader(io.StringIO(text)))
+    return rows if limit is None else rows[:limit]

@@ -58,7 +58,7 @@ def view(source, port: int = 0) -> None:
         raise RuntimeError(f"cannot serve on 127.0.0.1:{port}: {exc.strerror or exc}") from None
 
 
-def view_process(opts_json: str, port: int, ready) -> None:
+def view_process(opts_json: str, port: int, ready, secret: str | None = None) -> None:
     """A process beside ``srmr run --view``: serves the run's live view, sends its address to ``ready``."""
     import signal
 
@@ -68,7 +68,7 @@ def view_process(opts_json: str, port: int, ready) -> None:
         stop = asyncio.Event()
         asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
         opts = ActorOptions(**json.loads(opts_json))
-        await serve(LiveSource(opts.endpoint, opts.run, opts), port=port, on_ready=ready.send, stop=stop)
+        await serve(LiveSource(opts.endpoint, opts.run, opts, secret), port=port, on_ready=ready.send, stop=stop)
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to srmr run, which stops this process
     try:

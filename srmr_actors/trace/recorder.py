@@ -46,7 +46,7 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
                  config: dict[str, str] | None = None, stop: Callable[[], bool] = lambda: False,
                  on_ready: Callable[[], None] = lambda: None, wait_for_world: float | None = None,
                  until_world_stops: bool = False, duration: float | None = None,
-                 network: ActorOptions | None = None) -> dict:
+                 network: ActorOptions | None = None, secret: str | None = None) -> dict:
     """Record run ``run`` (reached by connecting to ``endpoint``) into ``path``; return the summary.
 
     ``listen`` is an endpoint of this session that module processes may connect to instead of the
@@ -56,13 +56,14 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
     once the world's liveliness token has been seen (the session to the world exists).
     Ends when ``stop()`` turns true, when the world publishes ``stop`` (if ``until_world_stops``),
     after ``duration`` seconds, or when cancelled; then it drains for a moment and closes the file.
-    ``network``: the run's router, certificates (the recorder's role) and Zenoh config file.
+    ``network``: the run's router, certificates (the recorder's role) and Zenoh config file;
+    ``secret``: the run's, for user/password authentication (as an observer).
     """
     if duration is not None and duration <= 0:
         raise ValueError(f"duration {duration}: must be positive (or None for no limit)")
     reason = "cancelled"
     session = session_config((network or ActorOptions()).replace(run=run, endpoint=endpoint), "recorder",
-                             listen=listen or "")
+                             listen=listen or "", secret=secret)
     with TraceWriter(path, config) as writer:
         inbox: Inbox[Received] | None = None
         try:
@@ -129,7 +130,7 @@ async def _watch(inbox: Inbox[Received], writer: TraceWriter, stop: Callable[[],
 
 
 def recorder_process(path: str, opts_json: str, listen: str, config_json: str, timeout: float,
-                     ready, stop) -> None:
+                     ready, stop, secret: str | None = None) -> None:
     """Process entry for the launcher: ``ready`` and ``stop`` are multiprocessing Events.
 
     SIGINT is ignored (the launcher decides when to stop, as for its other children); SIGTERM
@@ -141,7 +142,8 @@ def recorder_process(path: str, opts_json: str, listen: str, config_json: str, t
         asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)  # type: ignore[union-attr]
         opts = ActorOptions(**json.loads(opts_json))
         summary = await record(path, opts.run, opts.endpoint, listen=listen, config=json.loads(config_json),
-                               stop=stop.is_set, on_ready=ready.set, wait_for_world=timeout, network=opts)
+                               stop=stop.is_set, on_ready=ready.set, wait_for_world=timeout, network=opts,
+                               secret=secret)
         if summary["missing"] or summary["dropped_by_recorder"]:
             log.warning("trace %s: %d missing seqs, %d dropped", path, summary["missing"],
                         summary["dropped_by_recorder"])
@@ -163,15 +165,15 @@ class RecorderProcess:
     """
 
     def __init__(self, ctx: BaseContext, path: str | Path, opts: ActorOptions, listen: str,
-                 config: dict[str, str], timeout: float) -> None:
+                 config: dict[str, str], timeout: float, secret: str | None = None) -> None:
         """``opts``: the run's (the world's endpoint); ``listen``: the recorder's own endpoint, the one
-        to give the module processes."""
+        to give the module processes; ``secret``: the run's, handed over as a spawn argument."""
         self.path = Path(path)
         self._ready = ctx.Event()
         self._stop = ctx.Event()
         self._proc = ctx.Process(target=recorder_process, name="srmr-recorder",
                                  args=(str(path), opts.to_json(), listen, json.dumps(config), timeout,
-                                       self._ready, self._stop))
+                                       self._ready, self._stop, secret))
         self._proc.start()
         try:
             deadline = time.monotonic() + timeout

@@ -3,6 +3,7 @@ and the one that says on which thread zenoh runs our callbacks."""
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import json
 import logging
@@ -15,7 +16,8 @@ from typing import Any
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "free_port", "on_network_thread", "zenoh_config"]
+__all__ = ["DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "free_port", "listen_refusal", "on_network_thread",
+           "zenoh_config"]
 
 log = logging.getLogger("srmr.transport")
 
@@ -162,6 +164,22 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mod
                             json.dumps(theirs), json.dumps(value))
         config.insert_json5(key, json.dumps(value))
     return config
+
+
+def listen_refusal(endpoint: str, *, tls: bool = False) -> str | None:
+    """Why nobody can listen on ``endpoint`` now (another process does, say), or None if one can;
+    ValueError for an endpoint that is no ``tcp/IP:PORT`` (or ``tls/IP:PORT`` with ``tls``)."""
+    match = _ENDPOINT.fullmatch(check_endpoints("listen", [endpoint], tls=tls)[0])
+    host, family = (match["ip4"], socket.AF_INET) if match["ip4"] else (match["ip6"], socket.AF_INET6)
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as zenoh: TIME_WAIT does not count
+        try:
+            sock.bind((host, int(match["port"])))
+        except OSError as exc:
+            taken = " (another run or program is using it; pick another --endpoint)" \
+                if exc.errno == errno.EADDRINUSE else ""
+            return f"cannot listen on {endpoint}: {exc.strerror}{taken}"
+    return None
 
 
 def on_network_thread(callback: Callable[[Any], Any]) -> zenoh.handlers.Callback:

@@ -16,7 +16,7 @@ import asyncio
 import contextlib
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -46,10 +46,12 @@ class LiveSource:
     run: str
     network: ActorOptions | None = None
     """The run's router, certificates (the view shows the recorder's) and Zenoh config file."""
+    secret: str | None = field(default=None, repr=False)
+    """The run's secret (``srmr run --view`` hands it over): the view joins as an observer."""
 
     def session(self) -> zenoh.Config:
         return session_config((self.network or ActorOptions()).replace(run=self.run, endpoint=self.endpoint),
-                              "recorder")
+                              "recorder", secret=self.secret)
 
 
 @dataclass(frozen=True)
