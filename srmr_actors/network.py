@@ -26,7 +26,7 @@ from .transport.auth import Security
 from .transport.certs import Role, RunCerts, load_certs
 from .transport.config import Tls, zenoh_config
 
-__all__ = ["session_config", "router_session_config", "role_of"]
+__all__ = ["role_of", "router_session_config", "session_config"]
 
 Who = str | Sequence[int]
 """A service role's name (``world``, ``recorder``, ``replay``) or the module ids a process hosts."""

@@ -16,8 +16,8 @@ from typing import Any
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "Tls", "free_port", "on_network_thread", "zenoh_config", "check_endpoints", "as_tls",
-           "listen_refusal"]
+__all__ = ["DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "free_port", "listen_refusal", "on_network_thread",
+           "zenoh_config"]
 
 log = logging.getLogger("srmr.transport")
 
