@@ -202,7 +202,7 @@ class _Together:
     def flush(self) -> None:
         items, self._items = self._items, []
         for outbox, payload in items:
-            outbox._send_now(payload)
+            outbox._send_now(payload, counted=True)
 
 
 class Outbox:
@@ -218,7 +218,8 @@ class Outbox:
     send happen under a lock, and a shim delay is then scheduled on the loop thread-safely.
     An outbox made with ``together`` sends what it is given on the loop thread at the end of the
     loop's iteration, beside the other such outboxes' messages (see :class:`_Together`); its
-    :attr:`sent` counts a message once it is handed to zenoh.
+    :attr:`sent` counts such a message when it is given, so a report built in the same iteration
+    counts it (as a re-execution from a trace does).
     """
 
     def __init__(
@@ -257,7 +258,7 @@ class Outbox:
 
     @property
     def sent(self) -> int:
-        """Messages handed to zenoh so far."""
+        """Messages handed to zenoh so far (with ``together``: or given to go out at this iteration's end)."""
         return self._sent
 
     @property
@@ -291,17 +292,19 @@ class Outbox:
 
     def _send(self, payload: bytes) -> None:
         if self._together is not None and threading.get_ident() == self._loop_thread:
+            self._sent += 1  # goes out at the end of this loop iteration
             self._together.add(self, payload)
         else:
             self._send_now(payload)
 
-    def _send_now(self, payload: bytes) -> None:
+    def _send_now(self, payload: bytes, counted: bool = False) -> None:
         with self._lock:
             if self._closed:  # only a message still waiting to go out together can come late
                 self._dropped += 1
+                self._sent -= counted
                 return
             self._publisher.put(payload)
-            self._sent += 1
+            self._sent += not counted
 
     def _send_later(self, delay: float, payload: bytes) -> None:
         if self._closed:  # closed while the hand-off from a zenoh thread was on its way
