@@ -13,7 +13,7 @@ from world.actions import N_ACTIONS, bits_mask
 from .agreement import ALGORITHMS, PAIRWISE, PUSH_SUM, mix, mixing_weights, pairwise_partner
 from .agreement_vector import REWARD, WEIGHT, pack, table_blocks, vector_length
 from .config import RunConfig
-from .gaps import agreed_step, decide, exp_table, gaps_update
+from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
 from .streams import module_rng
 
 __all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "episode_vector", "warm_up"]
@@ -66,6 +66,13 @@ class ModuleLearner:
     def rows(self) -> np.ndarray:
         return np.array(self._rows, dtype=np.int64)
 
+    def set_theta(self, theta: np.ndarray) -> None:
+        """Take theta as theta mixing left it, refreshing the decision cache of the rows that changed."""
+        changed = np.nonzero((theta != self.theta).any(axis=1))[0]
+        self.theta[:] = theta
+        for o in changed:
+            refresh_exp(self.theta[o], self.expt[o])
+
     def update(self, alpha_r: float, n_hat: np.ndarray | None = None, e_hat: np.ndarray | None = None,
                rows: np.ndarray | None = None) -> None:
         """theta += alpha R (N - E) over the visited rows, or over ``rows`` with agreed tables; then reset."""
@@ -96,7 +103,7 @@ class AgreementState:
     """One module's agreed estimates through the synchronous rounds of one episode.
 
     ``values`` is what is agreed on: after an episode the :func:`episode_vector` (laid out by
-    :mod:`.agreement_vector`), with the push-sum weight appended here; columns mix independently, so
+    :mod:`.agreement_vector`), or theta.flat when mixing theta, with the push-sum weight appended here; columns mix independently, so
     it gives the in-process kernel's numbers entry for entry.
     """
 

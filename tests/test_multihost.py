@@ -19,13 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from netns import Lab, lab_or_skip
 
 from srmr_actors.config import RunConfig
 from srmr_actors.engine import train
 from srmr_actors.policy import load_policy
 from srmr_actors.transport.certs import make_certs
-
-from netns import Lab, lab_or_skip
 
 pytestmark = pytest.mark.timeout(420)
 

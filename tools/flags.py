@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import fields
 from pathlib import Path
 
 from srmr_actors.agreement import ALGORITHMS
-from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, RunConfig
+from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, THETA_ROUNDS_DEFAULT, RunConfig
 from srmr_actors.options import ON_DEATH, ActorOptions
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
@@ -37,6 +38,8 @@ _FLAGS: dict[str, dict] = {
     "learner": dict(choices=LEARNERS, help="GAPS variant"),
     "agreement": dict(choices=list(ALGORITHMS), metavar="ALG", help=f"agreement algorithm: {', '.join(ALGORITHMS)}"),
     "rounds": dict(type=int, metavar="K", help="agreement rounds per episode"),
+    "theta_rounds": dict(type=int, metavar="M", help="theta mixing: agreement rounds on theta after each update "
+                         f"(agree-reward, agree-all; default: {THETA_ROUNDS_DEFAULT} for those, 0 for the others)"),
     "mode": dict(choices=MODES, help="agreement mode"),
     "staleness": dict(type=int, metavar="S", help="async agreement: rounds a neighbour value may lag"),
     "agree_time": dict(type=float, metavar="S", help="agreement time budget in seconds (0: none)"),
@@ -56,11 +59,11 @@ RUN_FLAGS = tuple(_FLAGS)
 
 def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAGS, **defaults: object) -> None:
     """Add the named config flags; defaults come from RunConfig unless a command overrides them."""
-    base = RunConfig()
     for name in names:
         spec = dict(_FLAGS[name])
-        default = defaults.get(name, getattr(base, name))
-        spec["help"] = f"{spec['help']} (default: {default if not isinstance(default, str) or default else '-'})"
+        default = defaults.get(name, _FIELD_DOCS[name].default)
+        if default is not None:  # None: the help says what the default depends on
+            spec["help"] = f"{spec['help']} (default: {default if not isinstance(default, str) or default else '-'})"
         parser.add_argument("--" + name.replace("_", "-"), dest=name, default=default, **spec)
 
 
@@ -69,6 +72,17 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     raise ValueError with the rule."""
     values = {name: getattr(args, name) for name in RUN_FLAGS if hasattr(args, name)}
     return RunConfig(**{**getattr(args, CONFIG_FIELDS, {}), **values})
+
+
+def _seconds(text: str) -> float:
+    """A positive, finite number of seconds (nan and inf refused here, before they reach a config)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: need a positive, finite number of seconds")
+    return value
 
 
 _ACTOR_FLAGS: dict[str, dict] = {
@@ -81,14 +95,15 @@ _ACTOR_FLAGS: dict[str, dict] = {
                 "authentication, each process confined to its own keys"),
     "zenoh_config": dict(metavar="FILE", help="your own Zenoh config (JSON5), laid under srmr's settings"),
     "procs": dict(type=int, metavar="P", help="module processes"),
-    "turn_deadline": dict(type=float, metavar="S", help="seconds before a missing action becomes a NOP"),
-    "round_deadline": dict(type=float, metavar="S", help="seconds a module waits per agreement round"),
-    "barrier_deadline": dict(type=float, metavar="S", help="seconds the world waits for end-of-episode reports"),
-    "startup_timeout": dict(type=float, metavar="S", help="seconds for every process to come up"),
+    "turn_deadline": dict(type=_seconds, metavar="S", help="seconds before a missing action becomes a NOP"),
+    "round_deadline": dict(type=_seconds, metavar="S", help="seconds a module waits per agreement round"),
+    "barrier_deadline": dict(type=_seconds, metavar="S", help="seconds the world waits for end-of-episode reports"),
+    "startup_timeout": dict(type=_seconds, metavar="S", help="seconds for every process to come up"),
     "delay": dict(metavar="D", help="shim delay on agreement messages: 2ms, uniform:1ms:5ms, exp:2ms"),
     "loss": dict(type=float, metavar="P", help="shim loss probability on agreement messages"),
     "per_link": dict(action=argparse.BooleanOptionalAction, help="draw delay and loss per link"),
     "on_death": dict(choices=ON_DEATH, help="when a module dies: continue with its turns as NOP, or stop"),
+    "checkpoint_every": dict(type=int, metavar="E", help="episodes between checkpoints of metrics and policies"),
 }
 
 
@@ -103,10 +118,15 @@ def add_actor_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = AC
         spec = dict(_ACTOR_FLAGS[name])
         flag = spec.pop("flag", "--" + name.replace("_", "-"))
         default = defaults.get(name, getattr(base, name))
-        spec["help"] = f"{spec['help']} (default: {default if default != '' else '-'})"
+        spec["help"] = f"{spec['help']} (default: {'a fresh one' if default is None else default if default != '' else '-'})"
         parser.add_argument(flag, dest=name, default=default, **spec)
 
 
 def options_from_args(args: argparse.Namespace) -> ActorOptions:
-    values = {name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)}
-    return ActorOptions(**{**getattr(args, OPTION_FIELDS, {}), **values})
+    """The ActorOptions of the parsed flags (over those of --config); a run id or endpoint left
+    unset is made fresh (a command that launches its own processes never shares them with another run)."""
+    flags = {name: getattr(args, name) for name in _ACTOR_FLAGS if hasattr(args, name)}
+    values = {**getattr(args, OPTION_FIELDS, {}), **{k: v for k, v in flags.items() if v is not None}}
+    if "run" in flags and ("run" not in values or "endpoint" not in values):
+        return ActorOptions.private(**values)
+    return ActorOptions(**values)

@@ -25,6 +25,7 @@ __all__ = [
     "Prespec",
     "Records",
     "Report",
+    "Retest",
     "Scale",
     "Table",
     "Trial",
@@ -132,6 +133,32 @@ class Trial:
 
 
 @dataclass(frozen=True)
+class Retest:
+    """A stored policy tested again at another horizon T, with the trial's test seed: no retraining."""
+
+    steps: int
+    test_seed: int
+    test_runs: int
+    n_stuck: int
+    stuck: list[bool]
+    displacement: list[float]
+    displacement_mean: float
+    code: str
+    finished: str
+    policy_tv: float | None = None
+    """Between-module policy distance over the test decisions (``Evaluation.policy_tv``; None: one table)."""
+    final_lambda2: float | None = None
+    """|lambda_2| of the agreement matrix on the test runs' final lattices (``Evaluation.final_lambda2``)."""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> Retest:
+        return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data or f.default is MISSING})
+
+
+@dataclass(frozen=True)
 class TrialRecord:
     """A finished trial, as its JSON file holds it."""
 
@@ -161,22 +188,42 @@ class TrialRecord:
     """UTC time the trial finished (ISO 8601)."""
     code: str = ""
     """The code that ran it (``code_version()``); empty in records written before it was kept."""
+    policy_tv: float | None = None
+    """Between-module policy distance over the test decisions (None: one shared table, or a record
+    written before it was kept — a re-test at the training horizon then gives it)."""
+    agree_rounds_mean: float | None = None
+    """Agreement rounds per episode, mean over the episodes (in-process; None before it was kept)."""
+    final_lambda2: float | None = None
+    """|lambda_2| of the agreement matrix on the test runs' final lattices (None: no agreement, or
+    before it was kept — a re-test at the training horizon then gives it)."""
+    horizons: Mapping[int, Retest] = field(default_factory=dict, compare=False)
+    """Re-tests of the stored policy at other horizons T (read from their own files, never written here)."""
 
     @property
     def seed(self) -> int:
         return int(self.config["seed"])
+
+    def at_training_horizon(self, name: str) -> float | None:
+        """A test figure kept later than this record (``policy_tv``, ``final_lambda2``): from the record,
+        else from its re-test at the training horizon, else None."""
+        if getattr(self, name) is not None:
+            return getattr(self, name)
+        again = self.horizons.get(int(self.config["steps"]))
+        return getattr(again, name) if again is not None else None
 
     def identity(self) -> dict:
         return {k: getattr(self, k) for k in ("version", "experiment", "condition", "index", "config", "test_seed",
                                               "test_runs", "curve_points", "prespec")}
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        del out["horizons"]
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping) -> TrialRecord:
         names = set(cls.__dataclass_fields__)
-        required = {f.name for f in fields(cls) if f.default is MISSING}  # fields with defaults came later
+        required = {f.name for f in fields(cls) if f.default is MISSING and f.default_factory is MISSING}  # later fields have defaults
         missing = required - set(data)
         if missing:
             raise ValueError(f"trial record lacks {sorted(missing)}")
