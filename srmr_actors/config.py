@@ -18,7 +18,7 @@ LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ACTIVATIONS = ("sequential", "snapshot", "free")
 MODES = ("sync", "async")
 ALPHA_SCHEDULES = ("const", "inv")
-#: the learners that agree with their lattice neighbours, and may mix theta with them after each update (DESIGN §3)
+#: the learners that agree with their lattice neighbours, and may mix theta with them after each update (docs/DESIGN.md §3)
 AGREEING = ("agree-reward", "agree-all")
 #: theta rounds per episode of a theta-mixing learner unless the config says otherwise
 THETA_ROUNDS_DEFAULT = 1

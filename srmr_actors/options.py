@@ -88,7 +88,7 @@ class ActorOptions:
                 raise ValueError(f"{name.replace('_', '-')} {value}: must be a positive, finite number")
 
     def fresh(self) -> "ActorOptions":
-        """These options under a fresh run id, on a free loopback port (DESIGN §5)."""
+        """These options under a fresh run id, on a free loopback port (docs/DESIGN.md §5)."""
         from .private import fresh_run_id
         from .transport.config import free_port
 

@@ -1,6 +1,6 @@
 """What keeps a run to itself: a fresh run id per launch and a digest of what the run computes.
 
-Two runs on one machine must never meet (DESIGN §5): every command that launches its own
+Two runs on one machine must never meet (docs/DESIGN.md §5): every command that launches its own
 processes takes a fresh run id and a free loopback port, and a module process joins only a world
 that computes the same thing, which it recognises by :func:`config_digest`.
 """

@@ -1,4 +1,4 @@
-"""Checkpoints of an actor run and resuming from them (DESIGN §5, §9).
+"""Checkpoints of an actor run and resuming from them (docs/DESIGN.md §5, §9).
 
 Every ``checkpoint_every`` episodes each part saves what decides the rest of the run: the world
 its random stream (turn order) and episode counter (its per-episode records are metrics.csv, which

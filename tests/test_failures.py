@@ -1,5 +1,5 @@
 """Every way a run can fail ends with one line on stderr, no traceback, a non-zero exit status, and a
-summary that names only files that exist (DESIGN §9)."""
+summary that names only files that exist (docs/DESIGN.md §9)."""
 
 import contextlib
 import io

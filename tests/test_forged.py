@@ -1,5 +1,5 @@
 """The forged messages that once stopped, wedged or poisoned a run: each is refused and counted, and
-the run learns what it learns undisturbed (DESIGN §5, §9)."""
+the run learns what it learns undisturbed (docs/DESIGN.md §5, §9)."""
 
 import subprocess
 import sys

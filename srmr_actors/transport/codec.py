@@ -399,7 +399,7 @@ def decode(
 
 
 class SeqGuard:
-    """Per (key, sender), ``seq`` must be new: a replayed message is refused (DESIGN §5).
+    """Per (key, sender), ``seq`` must be new: a replayed message is refused (docs/DESIGN.md §5).
 
     ``window=0`` demands strictly growing seqs, for keys delivered in order (reliable, no shim);
     with a window, a seq may arrive late by up to ``window`` behind the highest seen (the delay

@@ -94,7 +94,7 @@ SCHEMAS: Mapping[Kind, Schema] = MappingProxyType(
 
 @dataclass(frozen=True)
 class WireBounds:
-    """The ranges a run's floats can take, which the schemas above cannot know (DESIGN §9).
+    """The ranges a run's floats can take, which the schemas above cannot know (docs/DESIGN.md §9).
 
     A module moves at most one cell per timestep, so a local reward lies in [-T, T] (or, for
     ``srmr agree``, within the largest initial value); agreement values are convex combinations of
