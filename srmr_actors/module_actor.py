@@ -229,8 +229,12 @@ class ModuleHost:
             if p.alive:
                 seen = True
             elif seen:
-                self.stop_reason = "the world service went away"
-                self.stopped.set()
+                # a world that finished sent its stop just before it left: give that the last word
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self.stopped.wait(), 2.0)
+                if not self.stopped.is_set():
+                    self.stop_reason = "the world service went away"
+                    self.stopped.set()
                 return
 
     async def wait_for_world(self) -> None:

@@ -45,7 +45,7 @@ def test_actor_run_equals_in_process_learning(tmp_path, opts, changes):
     cfg = small(**changes)
     result = run_actors(cfg, opts, tmp_path)
     expect = train(cfg)
-    assert result.stop_reason == "finished"
+    assert result.stop_reason == "finished", result.failure
     rows = list(csv.DictReader((tmp_path / "metrics.csv").open()))
     assert all(int(r["missed_turns"]) == 0 for r in rows), "a turn missed its deadline: not comparable"
     assert result.theta.shape == expect.theta.shape
@@ -60,7 +60,7 @@ def test_actor_run_equals_in_process_learning(tmp_path, opts, changes):
 def test_three_module_processes_with_snapshot_activation_learn_and_report(tmp_path, opts):
     cfg = small(activation="snapshot", episodes=5)
     result = run_actors(cfg, opts.replace(procs=3), tmp_path)
-    assert result.stop_reason == "finished"
+    assert result.stop_reason == "finished", result.failure
     rows = list(csv.DictReader((tmp_path / "metrics.csv").open()))
     assert [int(r["episode"]) for r in rows] == [1, 2, 3, 4, 5]
     assert all(int(r["missed_turns"]) == 0 for r in rows)
@@ -86,7 +86,7 @@ def test_foreign_garbage_changes_nothing_and_is_counted(tmp_path, opts):
     sent = {line.split()[0]: int(line.split()[1]) for line in out.splitlines() if line.strip()}
     assert sent["msgpack"] > 0 and sent["episode"] > 0, (out, err)
     expect = train(cfg)
-    assert result.stop_reason == "finished"
+    assert result.stop_reason == "finished", result.failure
     assert np.array_equal(result.theta, expect.theta)
     world_rejects = result.world["rejects"]
     module_rejects = result.world["module_rejects"]
