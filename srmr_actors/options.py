@@ -103,7 +103,8 @@ class ActorOptions:
     def wire_bounds(self, cfg: RunConfig) -> WireBounds:
         """The float ranges receivers of this run accept (transport/messages.py)."""
         return WireBounds(cfg.n_modules, cfg.steps, cfg.rounds, self.value_bound or float(cfg.steps),
-                          cfg.agreement == "push-sum")
+                          cfg.agreement == "push-sum",
+                          theta_bound=cfg.episodes * cfg.alpha * cfg.steps * cfg.steps * cfg.n_modules)
 
     def replace(self, **changes: object) -> "ActorOptions":
         return replace(self, **changes)

@@ -99,7 +99,9 @@ class WireBounds:
     A module moves at most one cell per timestep, so a local reward lies in [-T, T] (or, for
     ``srmr agree``, within the largest initial value); agreement values are convex combinations of
     rewards and of counts that a module adds at most T of per episode — except push-sum, whose
-    running sums may grow to (K + 1) N times that, with weights in (0, (K + 1) N].
+    running sums may grow to (K + 1) N times that, with weights in (0, (K + 1) N]. Rounds from K
+    on carry theta (theta mixing), which GAPS moves by at most alpha * T * (N T) per episode, so
+    ``theta_bound`` is that times the episodes of the run.
     """
 
     n_modules: int
@@ -107,6 +109,7 @@ class WireBounds:
     rounds: int
     reward_bound: float
     push_sum: bool
+    theta_bound: float = 0.0
 
     @property
     def _growth(self) -> float:
@@ -125,8 +128,15 @@ class WireBounds:
         if body["n"] > self.n_modules:
             raise Reject("range", f"n={body['n']} > {self.n_modules} modules")
 
-    def agree(self, body: Mapping) -> None:
+    def agree(self, body: Mapping, k: int = 0) -> None:
         g = self._growth
+        if k >= self.rounds:  # a theta-mixing round: theta entries in the table part, no reward
+            self._within("n_val", body["n_val"], -self.theta_bound * g, self.theta_bound * g)
+            self._within("e_val", body["e_val"], 0.0, 0.0)
+            self._within("r", body["r"], 0.0, 0.0)
+            if self.push_sum:
+                self._within("w", body["w"], 0.0, g)
+            return
         self._within("r", body["r"], -self.reward_bound * g, self.reward_bound * g)
         if self.push_sum:
             self._within("w", body["w"], 0.0, g)
