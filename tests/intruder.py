@@ -23,9 +23,6 @@ from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.codec import WORLD, Header, encode
 from srmr_actors.transport.config import Tls, zenoh_config
 
-OWN_SEQ = 10**12
-"""The intruder numbers its messages from here, to tell them from the run's."""
-
 
 def config(mode, endpoint, run, certs=None, role=None, star=False):
     if mode == "plain":
@@ -52,20 +49,27 @@ async def main(mode, endpoint, run, until, seconds, certs=None, role=None, star=
         everything = bus.subscribe(keys.all_keys(run))
         end = time.monotonic() + seconds
         ep = 0
-        seq = OWN_SEQ
+        own: set[int] = set()
+        """Stamps of the intruder's own messages, which its own subscriber hears too."""
+        top: dict[str, int] = {}
+        """The highest seq heard per key: forgeries take the next ones, as a real sender would."""
         while time.monotonic() < end and not Path(until).exists():
             while len(everything):
-                doc = msgpack.unpackb((await everything.get(1)).payload)
-                if doc["seq"] >= OWN_SEQ:
-                    continue  # our own, heard by our own subscriber
+                rec = await everything.get(1)
+                doc = msgpack.unpackb(rec.payload)
+                if doc["stamp"] in own:
+                    continue
                 received += 1
                 ep = max(ep, int(doc["ep"]))
-            for e in (ep, ep + 1):
-                head = Header(run, e, 0, WORLD, seq, time.time_ns())
-                bus.put_raw(keys.world_ctl(run), encode(head, {"cmd": "stop", "reason": "intruder"}))
-                bus.put_raw(keys.act(run, 0), encode(dataclasses.replace(head, src=0), {"a": 1}))
+                top[rec.key] = max(top.get(rec.key, -1), int(doc["seq"]))
+            for k, e in enumerate((ep, ep + 1)):
+                stamp = time.time_ns() + k
+                own.add(stamp)
+                ctl, act = keys.world_ctl(run), keys.act(run, 0)
+                head = Header(run, e, 0, WORLD, top.get(ctl, -1) + 1 + k, stamp)
+                bus.put_raw(ctl, encode(head, {"cmd": "stop", "reason": "intruder"}))
+                bus.put_raw(act, encode(dataclasses.replace(head, src=0, seq=top.get(act, -1) + 1 + k), {"a": 1}))
                 sent += 2
-                seq += 1
             await asyncio.sleep(0.05)
     print(f"received {received}")
     print(f"sent {sent}")

@@ -88,7 +88,7 @@ def apply_config_file(parser: argparse.ArgumentParser, argv: list[str] | None,
     unknown = sorted(k for k in settings if k not in dests and k not in _RUN_FIELDS | _OPTION_FIELDS)
     if unknown:
         raise ValueError(f"--config {path}: unknown settings {unknown}")
-    runs_actors = bool(dests & (_OPTION_FIELDS - _RUN_FIELDS - {"procs"}))
+    runs_actors = bool(dests & (_OPTION_FIELDS - _RUN_FIELDS - {"procs", "checkpoint_every"}))  # both engines take these
     foreign = sorted(k for k in settings if k not in dests and k not in _RUN_FIELDS
                      and not (runs_actors and k in _OPTION_FIELDS))
     if foreign and not from_json:
