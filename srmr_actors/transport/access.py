@@ -83,7 +83,8 @@ def access_control(grants: Sequence[Grant], run: str) -> dict:
     if len(set(names)) != len(names):
         raise ValueError(f"role names must be unique: {names}")
     rules: list[dict] = [
-        {"id": "egress", "messages": _ALL, "flows": ["egress"], "permission": "allow", "key_exprs": ["**"]},
+        {"id": "egress", "messages": _ALL, "flows": ["egress"], "permission": "allow",
+         "key_exprs": ["**", f"srmr/{run}/@view/frame"]},  # '**' matches no '@' chunk
         {"id": "subscribe", "messages": _SUBSCRIBE, "flows": ["ingress"], "permission": "allow",
          "key_exprs": [f"srmr/{run}/**", f"srmr/{run}/@view/frame", keys.any_world()]},  # '**' matches no '@'
     ]
