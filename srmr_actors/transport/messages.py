@@ -8,6 +8,8 @@ table before adding the values in.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -125,13 +127,20 @@ class WireBounds:
         if body["n"] > self.n_modules:
             raise Reject("range", f"n={body['n']} > {self.n_modules} modules")
 
-    def agree(self, body: Mapping) -> None:
+    def agree(self, body: Mapping, k: int = 0) -> None:
+        """Round k's body. Rounds from K on are theta mixing's: ``n_val`` carries theta (any sign and
+        size), ``r`` and ``e_val`` are zero."""
         g = self._growth
-        self._within("r", body["r"], -self.reward_bound * g, self.reward_bound * g)
+        mixing_theta = k >= self.rounds
         if self.push_sum:
-            self._within("w", body["w"], 0.0, g)
+            self._within("w", body["w"], 0.0, math.inf if mixing_theta else g)
         elif body["w"] != 1.0:
             raise Reject("range", f"w={body['w']!r}; only push-sum carries a weight")
+        if mixing_theta:
+            self._within("r", body["r"], 0.0, 0.0)
+            self._within("e_val", body["e_val"], 0.0, 0.0)
+            return
+        self._within("r", body["r"], -self.reward_bound * g, self.reward_bound * g)
         self._within("n_val", body["n_val"], 0.0, self.steps * g)
         self._within("e_val", body["e_val"], 0.0, self.steps * g)
 
