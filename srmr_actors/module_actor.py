@@ -110,6 +110,7 @@ class ModuleActor:
             with host.lock:
                 self.core.mix(mixing)
         self.agree_s = time.perf_counter() - t_agree
+        await asyncio.sleep(0)  # this episode's last round value, queued to go out together, is sent before the count
         if self.ep % host.opts.checkpoint_every == 0 and self.mid == min(host.actors):
             host.checkpoint()
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1

@@ -30,7 +30,7 @@ SHIMS: tuple[tuple[str, str, str, float], ...] = (
 
 
 def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
-    cfg = base.replace(shape="5x3", prescreen=True, support="off", learner="agree-all", rounds=10)
+    cfg = base.replace(shape="5x3", prescreen=True, support="off", learner="agree-all", rounds=10, theta_rounds=0)
     conds = [Condition("in-process", "in process, sync metropolis, sequential",
                        cfg.replace(agreement="metropolis", mode="sync"))]
     zenoh = cfg.replace(agreement="push-sum", mode="async", activation="snapshot")
