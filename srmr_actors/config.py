@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from world import Shape, shape_from_spec
@@ -17,7 +18,7 @@ LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ACTIVATIONS = ("sequential", "snapshot", "free")
 MODES = ("sync", "async")
 ALPHA_SCHEDULES = ("const", "inv")
-#: the learners that agree with their lattice neighbours, and may mix theta with them after each update (DESIGN §3)
+#: the learners that agree with their lattice neighbours, and may mix theta with them after each update (docs/DESIGN.md §3)
 AGREEING = ("agree-reward", "agree-all")
 #: theta rounds per episode of a theta-mixing learner unless the config says otherwise
 THETA_ROUNDS_DEFAULT = 1
@@ -158,8 +159,19 @@ class RunConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
         """A stored config; a field it lacks takes the value runs had before the field existed."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
+        data = complete_stored(data)
+        known = {f.name: f for f in fields(cls)}
+        unknown = set(data) - set(known)
         if unknown:
             raise ValueError(f"config has unknown fields {sorted(unknown)}")
-        return cls(**complete_stored(data))
+        for name, value in data.items():
+            want = type(known[name].default) if known[name].default is not None else int  # None: learner's default
+            if value is None and known[name].default is None:
+                continue
+            ok = isinstance(value, want) and not (want is int and isinstance(value, bool))
+            if want is float:
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            if not ok:
+                raise ValueError(f"config field {name!r} is {value!r} ({type(value).__name__}); "
+                                 f"expected a {'finite ' if want is float else ''}{want.__name__}")
+        return cls(**data)

@@ -1,6 +1,6 @@
 """How one process of an actor run joins it: endpoints by topology and role, TLS identity, access control.
 
-Two topologies (DESIGN §5, docs/DEPLOY.md):
+Two topologies (docs/DESIGN.md §5, docs/DEPLOY.md):
 
 - **mesh** (no ``router``): the world listens on ``endpoint``; every other process connects to it
   and listens on ``listen`` (default: loopback, any port), where the others reach it directly
@@ -11,7 +11,7 @@ Two topologies (DESIGN §5, docs/DEPLOY.md):
 
 With ``tls`` (a directory ``srmr certs`` made) every link is TLS with mutual authentication, the
 process shows its role's certificate, and every process applies the run's access control
-(transport/acl.py).
+(transport/access.py).
 """
 
 from __future__ import annotations
@@ -21,11 +21,12 @@ from collections.abc import Sequence
 import zenoh
 
 from .options import ActorOptions
-from .transport.acl import access_control
+from .transport.access import tls_access
+from .transport.auth import Security
 from .transport.certs import Role, RunCerts, load_certs
 from .transport.config import Tls, zenoh_config
 
-__all__ = ["session_config", "router_session_config", "role_of"]
+__all__ = ["role_of", "router_session_config", "session_config"]
 
 Who = str | Sequence[int]
 """A service role's name (``world``, ``recorder``, ``replay``) or the module ids a process hosts."""
@@ -40,11 +41,15 @@ def _security(opts: ActorOptions, who: Who) -> dict:
         return {}
     certs = load_certs(opts.tls)
     cert, key = certs.files(role_of(certs, who))
-    return {"tls": Tls(certs.ca, cert, key), "access": access_control(certs, opts.run)}
+    return {"tls": Tls(certs.ca, cert, key), "access": tls_access(certs, opts.run)}
 
 
-def session_config(opts: ActorOptions, who: Who, *, listen: str = "", serve: bool | None = None) -> zenoh.Config:
+def session_config(opts: ActorOptions, who: Who, *, listen: str = "", serve: bool | None = None,
+                   secret: str | None = None) -> zenoh.Config:
     """The Zenoh config of ``who``'s session in the run ``opts`` describes.
+
+    ``secret``: the run's secret (a launched run's, or ``--secret-file``): the session
+    authenticates with Zenoh user/password under its role (transport/auth.py).
 
     ``listen``: the endpoint of this session (the recorder's, for processes to bootstrap through);
     by default the process listens on ``opts.listen``. ``serve``: listen on ``opts.endpoint`` as the
@@ -57,8 +62,18 @@ def session_config(opts: ActorOptions, who: Who, *, listen: str = "", serve: boo
         listen_on, connect, mode = [opts.listen or opts.endpoint], [], "peer"
     else:
         listen_on, connect, mode = own, [opts.endpoint], "peer"
-    return zenoh_config(listen_on, connect, mode=mode, base=opts.zenoh_config or None,
-                        connect_timeout=opts.startup_timeout, **_security(opts, who))
+    config = zenoh_config(listen_on, connect, mode=mode, base=opts.zenoh_config or None,
+                          connect_timeout=opts.startup_timeout, **_security(opts, who))
+    if secret:
+        Security(secret, _user_role(who), opts.run).apply(config, access=not opts.tls)
+    return config
+
+
+def _user_role(who: Who) -> str:
+    """The user/password role of ``who``: the world, module processes, or an observer (recorder, view)."""
+    if not isinstance(who, str):
+        return "modules"
+    return "world" if who == "world" else "observer"
 
 
 def router_session_config(opts: ActorOptions) -> zenoh.Config:

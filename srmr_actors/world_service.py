@@ -27,11 +27,13 @@ from world import Lattice
 from .config import RunConfig
 from .network import session_config
 from .options import ActorOptions
+from .private import config_digest
 from .protocol import WorldEpisode, end_body, start_body, stop_body
+from .resume import ResumePoint, restore_world
 from .streams import world_rng
 from .transport import keys
 from .transport.bus import Bus, Outbox, Received
-from .transport.codec import WORLD, Reject, RejectCounter, decode
+from .transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
 from .transport.messages import ACT, STATS
 from .view.feed import FrameFeed
 from .waiting import wait_until
@@ -85,6 +87,8 @@ class WorldService:
         """This episode's stats messages, by module."""
         self.changed = asyncio.Event()
         self.rejects = RejectCounter(log)
+        self.seqs = SeqGuard()
+        self.bounds = opts.wire_bounds(cfg)
         self.records: list[EpisodeRecord] = []
         self.stop_reason = ""
         self.stopping = False
@@ -112,9 +116,10 @@ class WorldService:
         """One answer: validated, then handed to the episode in play; whether it was taken."""
         try:
             mid = self._sender(key)
-            m = decode(payload, ACT, run=self.opts.run, senders={mid}, min_ep=self.ep)
+            m = decode(payload, ACT, run=self.opts.run, senders={mid}, min_ep=self.ep, max_ep=self.ep + 1)
             if m.ep != self.ep or self.playing is None:
                 raise Reject("episode", f"answer for (ep {m.ep}, t {m.t}) is not awaited")
+            self.seqs.check(key, m)
             self.playing.answer(mid, m.t, m.body["a"])
         except (Reject, ValueError) as exc:
             self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), key)
@@ -144,7 +149,10 @@ class WorldService:
         async for rec in self.stats:
             try:
                 mid = self._sender(rec.key)
-                m = decode(rec.payload, STATS, run=self.opts.run, senders={mid}, min_ep=self.ep)
+                m = decode(rec.payload, STATS, run=self.opts.run, senders={mid}, min_ep=self.ep,
+                           max_ep=self.ep + 1)
+                self.bounds.stats(m.body)
+                self.seqs.check(rec.key, m)
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
@@ -281,19 +289,25 @@ class WorldService:
 
 
 async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,
-                      agree_values: np.ndarray | None = None) -> WorldService:
+                      agree_values: np.ndarray | None = None, secret: str | None = None,
+                      resume: ResumePoint | None = None) -> WorldService:
     """Join the run (listening on opts.endpoint, or through opts.router), wait for every module, play
-    cfg.episodes episodes, then stop them."""
-    async with Bus(session_config(opts, "world")) as bus:
+    cfg.episodes episodes (from a checkpoint's, with ``resume``), then stop them.
+
+    Beside its token the world holds one naming its config digest: modules join only a world that
+    computes what they compute. ``secret``: the run's, for user/password authentication."""
+    async with Bus(session_config(opts, "world", secret=secret)) as bus:
         world = WorldService(cfg, opts, bus, agree_values)
+        if resume is not None:
+            restore_world(world, resume)
         # the token after the subscribers: through a router, whoever sees it knows them (in order)
-        with bus.token(keys.alive_world(opts.run)):
+        with bus.token(keys.alive_world(opts.run)), bus.token(keys.world_config(opts.run, config_digest(cfg))):
             tasks = [asyncio.create_task(c) for c in (world.serve_stats(), world.watch_modules())]
             reason = "finished"
             try:
                 world.warm_up()
                 await world.wait_ready()
-                for _ in range(cfg.episodes):
+                for _ in range(cfg.episodes - world.ep):
                     rec = await world.run_episode()
                     if on_episode is not None:
                         on_episode(world, rec)

@@ -89,7 +89,7 @@ def test_trace_of_a_three_process_run_decodes_and_matches_the_run_counters_witho
     n, eps = CFG.n_modules, CFG.episodes
     for i in range(n):
         assert counts[keys.obs(opts.run, i)] == counts[keys.act(opts.run, i)] == eps * CFG.steps
-        assert counts[keys.agree(opts.run, i)] == eps * (CFG.rounds + CFG.theta_rounds)  # theta rounds follow the K
+        assert counts[keys.agree(opts.run, i)] == eps * (CFG.rounds + CFG.theta_rounds)  # K rounds, then θ rounds
         assert counts[keys.stats(opts.run, i)] == eps + 1  # the ready report, then one per episode
         assert counts[keys.reward(opts.run, i)] == eps
     assert counts[keys.world_ctl(opts.run)] == 2 * eps + 1
@@ -174,7 +174,7 @@ def test_verify_names_the_first_divergence_when_one_recorded_message_is_altered(
     p = subprocess.run([*SRMR, "replay", str(tmp_path / "obs.mcap"), "--verify"], cwd=ROOT, capture_output=True,
                        text=True, timeout=60, check=False)
     assert p.returncode == 1, p.stderr
-    assert f"first divergence on {obs_key} (episode 2, t 3" in p.stdout and "field obs" in p.stdout
+    assert f"first divergence on {obs_key} (episode 3, t 3" in p.stdout and "field obs" in p.stdout  # from 1
     p = subprocess.run([*SRMR, "replay", str(path), "--verify", "--actor", "m/2"], cwd=ROOT, capture_output=True,
                        text=True, timeout=60, check=False)
     assert p.returncode == 0 and "m/2: identical" in p.stdout, p.stdout + p.stderr

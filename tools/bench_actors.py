@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import tempfile
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +14,7 @@ from srmr_actors.files import write_json
 from srmr_actors.launcher import run_actors, split_ids
 from srmr_actors.options import ActorOptions
 from srmr_actors.transport.certs import make_certs
-from srmr_actors.transport.config import Tls, free_port
+from srmr_actors.transport.config import Tls
 from srmr_actors.transport.pingpong import measure_round_trip
 from srmr_actors.transport.skeleton import Pattern, run_skeleton
 
@@ -50,7 +49,8 @@ def critical_path_exchanges(cfg: RunConfig) -> float:
 
 
 def _fresh() -> tuple[str, str]:
-    return f"bench{uuid.uuid4().hex[:8]}", f"tcp/127.0.0.1:{free_port()}"
+    fresh = ActorOptions.private()
+    return fresh.run, fresh.endpoint
 
 
 def _timed_run(cfg: RunConfig, procs: int, tls: bool = False) -> tuple[float, float]:

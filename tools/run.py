@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,8 +13,21 @@ from tqdm import tqdm
 
 from srmr_actors.config import RunConfig
 from srmr_actors.evaluate import evaluate_gait
-from srmr_actors.launcher import ActorRun, collect, run_actors
+from srmr_actors.files import check_writable
+from srmr_actors.launcher import (
+    ActorRun,
+    RunFailed,
+    check_before_launch,
+    collect,
+    host_modules_files,
+    run_actors,
+    serve_world_files,
+    split_ids,
+)
 from srmr_actors.options import ActorOptions
+from srmr_actors.private import config_digest
+from srmr_actors.resume import resume_point
+from srmr_actors.transport.auth import new_secret, read_secret_file, write_secret_file
 
 from .results import claim_out, plot_curves, write_config
 
@@ -31,32 +46,65 @@ def check_actor_config(cfg: RunConfig) -> None:
         raise ValueError("incremental growth runs in the in-process engine (srmr learn)")
 
 
-def run(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, quiet: bool = False,
-        trace: str | Path | None = None, force: bool = False, view: bool = False, view_port: int = 0):
+def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, quiet: bool = False,
+        trace: str | Path | None = None, force: bool = False, view: bool = False, view_port: int = 0,
+        resume: bool = False):
     """A multi-process run over Zenoh; writes the results directory and returns the ActorRun.
 
     ``trace``: also record every message to this MCAP file (docs/DESIGN.md §6) and report its gaps.
     ``out`` is refused if it holds another run, unless ``force`` empties it. ``view``: serve the
     live view beside the run (on ``view_port``, 0: a free one) and print its address.
+    ``resume``: continue the interrupted run in ``out`` (its own config and options, under a fresh
+    run id and port) from the newest checkpoint every part saved.
+    Raises RunFailed (after writing and naming what the run left) if any part of it failed.
     """
+    point = None
+    if resume:
+        out = Path(out)
+        cfg, opts, point = _resume(out)
     check_actor_config(cfg)
-    out = claim_out(out, force)
-    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
-    with LiveView(opts, view_port) if view else contextlib.nullcontext():
-        return _run(cfg, opts, out, quiet=quiet, trace=trace)
+    check_before_launch(opts, Path(out))
+    if point is None:
+        out = claim_out(out, force)
+    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
+                 endpoint=opts.endpoint, **({"resumed_from_episode": point.episode} if point else {}))
+    if not quiet:
+        again = f", resuming at episode {point.episode}" if point else ""
+        print(f"run {opts.run} on {opts.endpoint}{again}, results in {out}/", flush=True)
+    secret = None if opts.tls else new_secret()  # TLS runs authenticate by certificate instead
+    with LiveView(opts, view_port, secret) if view else contextlib.nullcontext():
+        return _run(cfg, opts, out, quiet=quiet, trace=trace, point=point, secret=secret)
+
+
+def _resume(out: Path):
+    """The config, fresh options and resume point of the interrupted run in ``out``."""
+    try:
+        saved = json.loads((out / "config.json").read_text())
+        cfg = RunConfig.from_dict(saved["config"])
+        opts = ActorOptions(**saved["options"])
+    except FileNotFoundError:
+        raise ValueError(f"{out}: no config.json, so no run to resume") from None
+    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{out}/config.json is not an srmr run's ({type(exc).__name__}: {exc})") from None
+    world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
+    if world.get("stop_reason") == "finished" and world.get("episodes_done") == cfg.episodes:
+        raise ValueError(f"{out} holds a finished run ({cfg.episodes} episodes): nothing to resume")
+    if not opts.router and not opts.listen:
+        opts = opts.fresh()
+    return cfg, opts, resume_point(out, split_ids(cfg.n_modules, opts.procs))
 
 
 class LiveView:
     """``srmr run --view``: the view server in a process of its own for the run's duration."""
 
-    def __init__(self, opts: ActorOptions, port: int, timeout: float = 30.0) -> None:
+    def __init__(self, opts: ActorOptions, port: int, secret: str | None = None, timeout: float = 30.0) -> None:
         import multiprocessing as mp
 
         from .view_cli import view_process
 
         ctx = mp.get_context("spawn")
         mine, theirs = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=view_process, args=(opts.to_json(), port, theirs),
+        self._proc = ctx.Process(target=view_process, args=(opts.to_json(), port, theirs, secret),
                                  name="srmr-view", daemon=True)
         self._proc.start()
         address = mine.recv() if mine.poll(timeout) else "error: the view server did not start within 30 s"
@@ -77,40 +125,52 @@ class LiveView:
             self._proc.join(5)
 
 
-def _run(cfg: RunConfig, opts: ActorOptions, out: Path, *, quiet: bool, trace: str | Path | None):
+def _run(cfg: RunConfig, opts: ActorOptions, out: Path, *, quiet: bool, trace: str | Path | None, point,
+         secret: str | None):
     bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
-               f"({opts.procs} procs)", disable=quiet)
+               f"({opts.procs} procs)", disable=quiet, initial=point.episode if point else 0)
 
     def on_end(ep: int, reward: float) -> None:
         bar.update(1)
         bar.set_postfix(reward=f"{reward:+.2f}")
 
     try:
-        result = run_actors(cfg, opts, out, on_end=on_end, trace=trace)
+        result = run_actors(cfg, opts, out, on_end=on_end, trace=trace, resume=point, secret=secret,
+                            secure=secret is not None)
     finally:
         bar.close()
     _finish(cfg, out, result, quiet=quiet, trace=trace)
+    if result.failure:
+        raise RunFailed(result.failure)
     return result
 
 
 def _finish(cfg: RunConfig, out: Path, result: ActorRun, *, quiet: bool, trace: str | Path | None = None) -> None:
-    """The learning curve and the summary lines of a finished actor run."""
+    """The learning curve and the summary lines of an actor run (a failed one too: what it kept)."""
     rewards = np.atleast_1d(result.rewards)
     gait = evaluate_gait(cfg, runs=10, seed=cfg.seed).mean
+    files = [name for name in ("config.json", "metrics.csv", "policy.npz", "world.json") if (out / name).exists()]
     if len(rewards):
         plot_curves(out / "learning_curve.png", {f"{cfg.learner} over Zenoh": rewards[None, :]},
                     title=f"srmr run: {cfg.learner}/{cfg.agreement} K={cfg.rounds} on {cfg.final_shape.name}, "
                           f"{cfg.activation}, seed {cfg.seed}", reference=gait)
+        files.append("learning_curve.png")
     if not quiet:
-        tail = rewards[-min(50, len(rewards)):].mean() if len(rewards) else float("nan")
-        print(f"{len(rewards)} episodes in {result.seconds:.1f} s ({result.stop_reason}); "
-              f"mean reward of the last {min(50, len(rewards))}: {tail:.3f}; reference gait {gait:.3f}")
+        n_tail = min(50, len(rewards))
+        tail = f"; mean reward of the last {n_tail}: {rewards[-n_tail:].mean():.3f}" if n_tail else ""
+        print(f"{len(rewards)} episodes in {result.seconds:.1f} s ({result.stop_reason or 'no episode'}){tail}; "
+              f"reference gait {gait:.3f}")
         print(f"messages sent by the world: {result.world.get('messages_sent', 0)}; {rejects_line(result.world)}")
-        print(f"results in {out}/ (config.json, metrics.csv, policy.npz, learning_curve.png, world.json)")
-        if trace is not None:
+        stale = result.world.get("stale_policies")
+        if stale:
+            print(f"policies of modules {', '.join(stale)} are from their last checkpoint "
+                  f"(episodes {', '.join(map(str, stale.values()))})")
+        if trace is not None and Path(trace).exists():
             from .trace_cli import summary_line
 
             print(summary_line(trace))
+    if not quiet or result.failure:  # a failed run always says what it kept
+        print(f"results in {out}/ ({', '.join(files) or 'nothing written'})")
 
 
 def rejects_line(world: dict) -> str:
@@ -128,20 +188,35 @@ def rejects_line(world: dict) -> str:
             "see world.json")
 
 
-def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path) -> None:
+def _secret(secret_file: str | None, *, create: bool) -> str | None:
+    """The secret of a hand-started run: read from the file (made, 0600, by the world if missing)."""
+    if secret_file is None:
+        print("warning: no --secret-file: this run's sessions are not authenticated; any local process "
+              "can join it", file=sys.stderr)
+        return None
+    if create and not Path(secret_file).exists():
+        secret = write_secret_file(secret_file)
+        print(f"wrote a new secret to {secret_file} (mode 600): give it to srmr modules --secret-file")
+        return secret
+    return read_secret_file(secret_file)
+
+
+def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, secret_file: str | None = None) -> None:
     """The world service alone, for runs whose module processes are started by hand; ``srmr merge OUT``
     then completes OUT as ``srmr run`` would have."""
-    from srmr_actors.launcher import world_process
-
     check_actor_config(cfg)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_before_launch(opts, out)
+    secret = None if opts.tls else _secret(secret_file, create=True)
     for stale in (out / "parts").glob("*.npz") if (out / "parts").exists() else ():
         stale.unlink()
-    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors")
-    world_process(cfg.to_json(), opts.to_json(), str(out))
-    if (out / "world.error").exists():
-        raise RuntimeError(f"the world service failed: {(out / 'world.error').read_text().strip()}")
+    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
+                 endpoint=opts.endpoint)
+    print(f"world of run {opts.run} on {opts.router or opts.endpoint}, config digest {config_digest(cfg)}",
+          flush=True)
+    reason = serve_world_files(cfg, opts, out, secret=secret)
+    if reason != "finished":
+        raise RunFailed(reason)
 
 
 def merge(out: str | Path, parts: list[str] | None = None) -> ActorRun:
@@ -172,16 +247,18 @@ def merge(out: str | Path, parts: list[str] | None = None) -> ActorRun:
     return result
 
 
-def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path) -> None:
-    from srmr_actors.launcher import modules_process
-
+def modules_only(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path, *,
+                 secret_file: str | None = None) -> None:
+    """Module actors ``ids`` for a world started by hand (same run id, flags and secret)."""
     check_actor_config(cfg)
     bad = [i for i in ids if not 0 <= i < cfg.n_modules]
     if bad:
         raise ValueError(f"module ids {bad} are outside 0..{cfg.n_modules - 1} for shape {cfg.final_shape.name}")
-    error = modules_process(cfg.to_json(), opts.to_json(), ids, str(out))
-    if error:
-        raise TimeoutError(error)
+    check_writable(out)
+    secret = None if opts.tls else _secret(secret_file, create=False)
+    reason = host_modules_files(cfg, opts, ids, out, secret=secret)
+    if reason != "finished":
+        raise RunFailed(reason)
 
 
 def parse_ids(text: str) -> list[int]:

@@ -26,6 +26,7 @@ from typing import Any, Generic, NamedTuple, Protocol, Self, TypeVar
 
 import zenoh
 
+from .auth import forget_dictionary
 from .codec import WORLD, Encoder
 from .config import on_network_thread
 from .keys import parse
@@ -202,7 +203,7 @@ class _Together:
     def flush(self) -> None:
         items, self._items = self._items, []
         for outbox, payload in items:
-            outbox._send_now(payload)
+            outbox._send_now(payload, counted=True)
 
 
 class Outbox:
@@ -218,7 +219,8 @@ class Outbox:
     send happen under a lock, and a shim delay is then scheduled on the loop thread-safely.
     An outbox made with ``together`` sends what it is given on the loop thread at the end of the
     loop's iteration, beside the other such outboxes' messages (see :class:`_Together`); its
-    :attr:`sent` counts a message once it is handed to zenoh.
+    :attr:`sent` counts such a message when it is given, so a report built in the same iteration
+    counts it (as a re-execution from a trace does).
     """
 
     def __init__(
@@ -257,7 +259,7 @@ class Outbox:
 
     @property
     def sent(self) -> int:
-        """Messages handed to zenoh so far."""
+        """Messages handed to zenoh so far (with ``together``: or given to go out at this iteration's end)."""
         return self._sent
 
     @property
@@ -291,17 +293,19 @@ class Outbox:
 
     def _send(self, payload: bytes) -> None:
         if self._together is not None and threading.get_ident() == self._loop_thread:
+            self._sent += 1  # goes out at the end of this loop iteration
             self._together.add(self, payload)
         else:
             self._send_now(payload)
 
-    def _send_now(self, payload: bytes) -> None:
+    def _send_now(self, payload: bytes, counted: bool = False) -> None:
         with self._lock:
             if self._closed:  # only a message still waiting to go out together can come late
                 self._dropped += 1
+                self._sent -= counted
                 return
             self._publisher.put(payload)
-            self._sent += 1
+            self._sent += not counted
 
     def _send_later(self, delay: float, payload: bytes) -> None:
         if self._closed:  # closed while the hand-off from a zenoh thread was on its way
@@ -407,6 +411,8 @@ class Bus:
             raise ConnectionError(
                 f"cannot open a zenoh session (listen={listen}, connect={connect}): {exc}"
             ) from exc
+        finally:
+            forget_dictionary(self._config)  # zenoh has read the passwords; keep them off the disk
         self._session = self._stack.enter_context(session)  # closed last
         self._stack.callback(self._close_entities)
         return self
@@ -431,6 +437,12 @@ class Bus:
         if self._handoff is None:
             raise RuntimeError("the bus is not open; use it inside 'async with Bus(config) as bus'")
         return session, self._handoff
+
+    def flush(self) -> None:
+        """Send now what outboxes made with ``together`` hold for the end of this loop iteration
+        (before a message that must follow them, such as a report counting them)."""
+        if self._together is not None:
+            self._together.flush()
 
     @property
     def wakes(self) -> int:
@@ -526,6 +538,20 @@ class Bus:
         inbox: Inbox[Presence] = Inbox(key_expr, maxsize, handoff, declare, self._entities.discard)
         self._entities.add(inbox)
         return inbox
+
+    async def alive_now(self, key_expr: str, settle: float = 0.3) -> list[str]:
+        """Keys of the tokens on ``key_expr`` that are alive, as seen within ``settle`` seconds."""
+        watch = self.watch_liveliness(key_expr)
+        alive: set[str] = set()
+        try:
+            async with asyncio.timeout(settle):
+                while True:
+                    p = await watch.get(settle)
+                    (alive.add if p.alive else alive.discard)(p.key)
+        except TimeoutError:
+            return sorted(alive)
+        finally:
+            watch.close()
 
     async def wait_alive(self, key_expr: str, timeout: float) -> bool:
         """Whether a liveliness token on ``key_expr`` is (or becomes) alive within ``timeout`` seconds."""

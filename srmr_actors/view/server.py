@@ -16,7 +16,7 @@ import asyncio
 import contextlib
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,11 +44,14 @@ class LiveSource:
 
     endpoint: str
     run: str
-    network: ActorOptions = ActorOptions()
+    network: ActorOptions | None = None
     """The run's router, certificates (the view shows the recorder's) and Zenoh config file."""
+    secret: str | None = field(default=None, repr=False)
+    """The run's secret (``srmr run --view`` hands it over): the view joins as an observer."""
 
     def session(self) -> zenoh.Config:
-        return session_config(self.network.replace(run=self.run, endpoint=self.endpoint), "recorder")
+        return session_config((self.network or ActorOptions()).replace(run=self.run, endpoint=self.endpoint),
+                              "recorder", secret=self.secret)
 
 
 @dataclass(frozen=True)
@@ -58,8 +61,9 @@ class TraceSource:
     path: Path
 
 
-async def find_run(endpoint: str, timeout: float, network: ActorOptions = ActorOptions()) -> str:
+async def find_run(endpoint: str, timeout: float, network: ActorOptions | None = None) -> str:
     """The run id of the world service reachable at ``endpoint`` (through its liveliness token)."""
+    network = network or ActorOptions()
     if network.tls:
         raise ValueError("with --tls give the run id (--run-id): the run's access control names it")
     async with Bus(session_config(network.replace(endpoint=endpoint), "recorder")) as bus:
