@@ -192,7 +192,7 @@ class ModuleHost:
                 floor = self.min_ep
                 m = decode(rec.payload, AGREE, run=run, senders={src}, min_ep=max(0, floor - 1),
                            max_ep=floor + 1, limits={"n_modules": self.n_modules})
-                self.bounds.agree(m.body)
+                self.bounds.agree(m.body, theta=m.t >= self.cfg.rounds)  # rounds after the K mix theta
                 if m.ep < floor:
                     continue  # the last round of the previous episode, for another process's modules
                 self.agree_seqs.check(rec.key, m)

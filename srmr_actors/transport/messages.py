@@ -125,13 +125,18 @@ class WireBounds:
         if body["n"] > self.n_modules:
             raise Reject("range", f"n={body['n']} > {self.n_modules} modules")
 
-    def agree(self, body: Mapping) -> None:
+    def agree(self, body: Mapping, theta: bool = False) -> None:
+        """``theta``: a theta-mixing round, whose ``n_val`` holds policy parameters (any finite
+        value, which decode has checked) and whose ``e_val`` is all zeros."""
         g = self._growth
         self._within("r", body["r"], -self.reward_bound * g, self.reward_bound * g)
         if self.push_sum:
             self._within("w", body["w"], 0.0, g)
         elif body["w"] != 1.0:
             raise Reject("range", f"w={body['w']!r}; only push-sum carries a weight")
+        if theta:
+            self._within("e_val", body["e_val"], 0.0, 0.0)
+            return
         self._within("n_val", body["n_val"], 0.0, self.steps * g)
         self._within("e_val", body["e_val"], 0.0, self.steps * g)
 
