@@ -362,3 +362,24 @@ def test_corrupted_valid_payloads_only_ever_raise_reject(name: str, data: st.Dat
         _decode(bytes(payload), schema)
     except Reject:
         pass
+
+
+def test_theta_rounds_carry_theta_of_either_sign_within_what_gaps_can_move_it() -> None:
+    """Rounds from K on mix theta: negative entries pass, a poisoned 1e300 or a reward does not."""
+    from srmr_actors.config import RunConfig
+    from srmr_actors.options import ActorOptions
+
+    cfg = RunConfig(shape="3x2", episodes=10, steps=5, learner="agree-all", rounds=2, theta_rounds=1)
+    bounds = ActorOptions().wire_bounds(cfg)
+
+    def body(n_val, r=0.0) -> dict:
+        return {"deg": 2, "r": r, "w": 1.0, "idx": np.arange(len(n_val), dtype=np.int32),
+                "n_val": np.array(n_val, dtype=np.float64), "e_val": np.zeros(len(n_val)), "size": 2304}
+
+    bounds.agree(body([-0.25, 0.4]), cfg.rounds)  # theta: either sign
+    with pytest.raises(Reject, match="outside"):
+        bounds.agree(body([-0.25, 0.4]), cfg.rounds - 1)  # the same values as counts: refused
+    with pytest.raises(Reject, match="outside"):
+        bounds.agree(body([1e300]), cfg.rounds)
+    with pytest.raises(Reject, match="outside"):
+        bounds.agree(body([0.1], r=3.0), cfg.rounds)
