@@ -89,7 +89,7 @@ def test_trace_of_a_three_process_run_decodes_and_matches_the_run_counters_witho
     n, eps = CFG.n_modules, CFG.episodes
     for i in range(n):
         assert counts[keys.obs(opts.run, i)] == counts[keys.act(opts.run, i)] == eps * CFG.steps
-        assert counts[keys.agree(opts.run, i)] == eps * CFG.rounds
+        assert counts[keys.agree(opts.run, i)] == eps * (CFG.rounds + CFG.theta_rounds)  # theta mixing after K
         assert counts[keys.stats(opts.run, i)] == eps + 1  # the ready report, then one per episode
         assert counts[keys.reward(opts.run, i)] == eps
     assert counts[keys.world_ctl(opts.run)] == 2 * eps + 1
