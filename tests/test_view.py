@@ -56,6 +56,9 @@ def test_the_view_state_follows_frames_rewards_and_agreement_and_ignores_foreign
             for src, r in enumerate(values):
                 state.agreement(_msg({"deg": 1, "r": r * 2, "w": 2.0, "idx": np.zeros(0, np.int32),
                                       "n_val": np.zeros(0), "e_val": np.zeros(0), "size": 0}, ep=ep, t=k, src=src))
+    theta = {"deg": 1, "r": 0.0, "w": 1.0, "idx": np.arange(2, dtype=np.int32), "n_val": np.array([-0.5, 0.5]),
+             "e_val": np.zeros(2), "size": 2304}
+    state.agreement(_msg(theta, ep=0, t=3, src=0))  # a theta-mixing round after the K: no reward estimate
     snap = state.snapshot()
     assert snap["n_modules"] == 3 and snap["rewards"] == [[1, 0.5], [2, 1.5]]
     # the finished episode (wire ep 0 while ep 1 is under way): max - min per round

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from srmr_actors.transport.codec import I32_ARRAY, WORLD, Field, Message, Reject, Schema, decode
 from srmr_actors.transport.messages import AGREE, CTL
 
@@ -23,6 +25,11 @@ _LIMITS = {"n_modules": 1 << 20}
 
 _KEPT_EPISODES = 3
 """Agreement rounds are kept for the last few episodes only."""
+
+
+def is_theta_round(body: dict) -> bool:
+    """A theta-mixing round: its table part carries theta (``e_val`` all zero), not a reward estimate."""
+    return len(body["idx"]) > 0 and not np.any(body["e_val"])
 
 
 def disagreement(values: dict[int, dict[int, float]]) -> tuple[list[int], list[float]]:
@@ -83,7 +90,7 @@ class ViewState:
 
     def agreement(self, payload: bytes) -> None:
         m = self._decode(payload, AGREE)
-        if m is None or m.src < 0 or not m.body["w"]:
+        if m is None or m.src < 0 or not m.body["w"] or is_theta_round(m.body):
             return
         rounds = self._agree.setdefault(m.ep, {})
         rounds.setdefault(m.t, {})[m.src] = m.body["r"] / m.body["w"]
