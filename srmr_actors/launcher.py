@@ -275,7 +275,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     nothing they send is missed), and stops after everyone else.
 
     ``kill_after=(process index, episode)`` kills that module process with SIGKILL once the episode
-    has ended (fault tests); the kill time goes into world.json as ``killed_at``.
+    has ended (fault tests); the kill time and the episodes ended by then go into world.json as
+    ``killed_at`` and ``killed_after_episode``.
 
     Whatever ends the run, the results of every completed episode are written; a part that failed
     is named in ``ActorRun.failure`` (KeyboardInterrupt is re-raised after the results are written).
@@ -366,6 +367,7 @@ async def _supervise(opts, world, mods, on_end, kill_after, killed: dict, secret
         if kill_after is not None and ep >= kill_after[1] and not killed:
             mods[kill_after[0]].kill()
             killed["killed_at"] = time.time()
+            killed["killed_after_episode"] = ep + 1  # episodes ended when the kill was sent
 
     watcher = asyncio.create_task(_watch_progress(opts, ended, stop, secret)) \
         if on_end is not None or kill_after is not None else None

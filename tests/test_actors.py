@@ -118,4 +118,7 @@ def test_killed_module_process_is_noticed_and_nothing_written_is_lost(tmp_path, 
         assert len(rows) < cfg.episodes
     theta, _ = load_policy(tmp_path / "policy.npz")
     assert theta.shape == (cfg.n_modules, 256, 9)
-    assert all(world["policy_episodes"][str(i)] <= 3 for i in dead)
+    # the kill lands once the launcher has seen episode 2 end (later if it heard the world late);
+    # the killed process's last checkpoint is at most one episode past that
+    assert 2 <= world["killed_after_episode"] < cfg.episodes
+    assert all(world["policy_episodes"][str(i)] <= world["killed_after_episode"] + 1 for i in dead)
