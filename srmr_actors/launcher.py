@@ -306,11 +306,11 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
         from .transport.config import free_port
 
         trace_listen = f"tcp/127.0.0.1:{free_port()}"
-    mods_json = opts_json if trace_listen is None else opts.replace(endpoint=trace_listen).to_json()
+    mods_opts = opts if trace_listen is None else opts.replace(endpoint=trace_listen)
     mods = [ctx.Process(target=modules_process, name=f"srmr-modules-{ids[0]}",
                         args=(cfg_json, mods_json, ids, str(out), secret,
                               None if resume is None else (resume.modules[ids[0]], resume.episode)))
-            for ids in blocks]
+            for ids, mods_json in zip(blocks, _mesh(mods_opts, len(blocks)))]
     t0 = time.perf_counter()
     world.start()
     # -- trace (docs/DESIGN.md §6): the recorder reaches the world, then the modules bootstrap through it --
@@ -355,6 +355,18 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     if interrupted:
         raise KeyboardInterrupt
     return result
+
+
+def _mesh(opts: ActorOptions, procs: int) -> list[str]:
+    """Each module process's options: on one machine, a port of its own and the earlier processes'
+    endpoints to connect to, so the mesh does not depend on gossip (a router run needs neither)."""
+    if opts.router or opts.listen:
+        return [opts.to_json()] * procs
+    from .transport.config import free_port
+
+    host = "127.0.0.1"
+    listens = [f"tcp/{host}:{free_port()}" for _ in range(procs)]
+    return [opts.replace(listen=listens[k], peers=tuple(listens[:k])).to_json() for k in range(procs)]
 
 
 async def _supervise(opts, world, mods, on_end, kill_after, killed: dict, secret: str | None) -> None:

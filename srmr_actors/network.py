@@ -61,7 +61,7 @@ def session_config(opts: ActorOptions, who: Who, *, listen: str = "", serve: boo
     elif who == "world" if serve is None else serve:
         listen_on, connect, mode = [opts.listen or opts.endpoint], [], "peer"
     else:
-        listen_on, connect, mode = own, [opts.endpoint], "peer"
+        listen_on, connect, mode = own, [opts.endpoint, *opts.peers], "peer"
     config = zenoh_config(listen_on, connect, mode=mode, base=opts.zenoh_config or None,
                           connect_timeout=opts.startup_timeout, **_security(opts, who))
     if secret:

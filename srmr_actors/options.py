@@ -31,6 +31,10 @@ class ActorOptions:
     """Where this process listens for the others (module processes: loopback, any port, if empty)."""
     router: str = ""
     """A router's endpoint: every process connects there only (a star) instead of meshing directly."""
+    peers: tuple[str, ...] = ()
+    """Other module processes' listen endpoints a module process connects to directly. A launched run
+    gives every module process its own port and the earlier ones' endpoints, so the mesh forms without
+    waiting on gossip (which now and then leaves two processes that start together unaware of each other)."""
     tls: str = ""
     """Directory of the run's certificates (srmr certs): TLS with mutual authentication and access control."""
     zenoh_config: str = ""
@@ -67,6 +71,10 @@ class ActorOptions:
         for name in ("endpoint", "listen", "router"):
             if getattr(self, name):
                 check_endpoints(name, [getattr(self, name)], tls=bool(self.tls))
+        object.__setattr__(self, "peers", tuple(self.peers))  # JSON gives a list
+        check_endpoints("peers", self.peers, tls=bool(self.tls))
+        if self.router and self.peers:
+            raise ValueError("peers: with a router every process connects to it only")
         if self.router and self.listen:
             raise ValueError(f"listen {self.listen}: with a router every process connects to it and listens "
                              "nowhere; drop --listen or --router")

@@ -51,7 +51,9 @@ def _one_trial(cfg: RunConfig, out: Path, theta0, frozen, state: TrainState | No
         bar.close()
         if (out / CHECKPOINT).exists():
             last = load_state(out / CHECKPOINT)
-            write_result(out, TrainResult(cfg, last.theta, last.rewards, last.agree_error, last.n_modules))
+            rounds = last.agree_rounds if last.agree_rounds is not None else np.zeros(last.done, np.int64)
+            write_result(out, TrainResult(cfg, last.theta, last.rewards, last.agree_error, last.n_modules, rounds,
+                                          np.array(cfg.final_shape.cells, np.int64)))  # positions: not checkpointed
             print(f"the {last.done} episodes up to the last checkpoint are in {out}/ (metrics.csv, policy.npz); "
                   f"srmr learn --resume {out} continues", file=sys.stderr)
         raise
