@@ -118,7 +118,8 @@ class ActorOptions:
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The options as JSON holds them (``peers`` a list)."""
+        return {**asdict(self), "peers": list(self.peers)}
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
