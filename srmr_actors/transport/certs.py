@@ -26,6 +26,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from .config import is_ip_address
+
 __all__ = ["SERVICE_ROLES", "Role", "RunCerts", "ids_label", "load_certs", "make_certs"]
 
 SERVICE_ROLES = ("world", "recorder", "replay", "router")
@@ -151,7 +153,7 @@ def make_certs(directory: str | Path, module_ids: Sequence[Sequence[int]], *, sa
     if not seen:
         raise ValueError("no module ids: give the module processes' blocks (e.g. --ids 0-7 --ids 8-14)")
     for address in sans:
-        if not address or any(c in address for c in " /:") and not _is_ip(address):
+        if not address or any(c in address for c in " /:") and not is_ip_address(address):
             raise ValueError(f"SAN {address!r}: use an IP address or a host name")
     directory.mkdir(parents=True, exist_ok=True)
     now = datetime.datetime.now(datetime.UTC)
@@ -191,14 +193,6 @@ def make_certs(directory: str | Path, module_ids: Sequence[Sequence[int]], *, sa
                 "not_after": end.isoformat(timespec="seconds")}
     (directory / _MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
     return RunCerts(directory, tuple(roles))
-
-
-def _is_ip(text: str) -> bool:
-    try:
-        ipaddress.ip_address(text)
-    except ValueError:
-        return False
-    return True
 
 
 def load_certs(directory: str | Path) -> RunCerts:

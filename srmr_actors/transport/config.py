@@ -36,7 +36,8 @@ class Tls:
     key: Path
 
 
-def _is_ip(text: str) -> bool:
+def is_ip_address(text: str) -> bool:
+    """Whether ``text`` is an IPv4 or IPv6 address (not a host name)."""
     try:
         ipaddress.ip_address(text)
     except ValueError:
@@ -53,7 +54,7 @@ def check_endpoints(role: str, endpoints: Sequence[str], *, tls: bool = False) -
         match = _ENDPOINT.fullmatch(endpoint) if isinstance(endpoint, str) else None
         if (
             match is None
-            or not _is_ip(match["ip4"] or match["ip6"])
+            or not is_ip_address(match["ip4"] or match["ip6"])
             or not least <= int(match["port"]) <= 65535
         ):
             raise ValueError(
