@@ -13,12 +13,13 @@ import json
 import logging
 import multiprocessing as mp
 import os
+import shutil
 import signal
 import sys
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -464,9 +465,35 @@ def agreement_history(out: str | Path) -> np.ndarray:
 
 def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss: float = 0.0, procs: int = 2,
                      progress: Callable[[int], None] | None = None) -> ActorRun:
-    """One learning run of the actor engine on a fresh port and run id (experiments use it like train)."""
+    """One learning run of the actor engine on a fresh port and run id (experiments use it like train).
+
+    The run checkpoints as ``srmr run`` does, so a trial cut short goes on from its newest checkpoint
+    when it is run again with the same setup (``trial.json`` in ``out`` says which); the result's
+    ``world["resumed_s"]`` is then the wall time of the earlier sittings' episodes (from metrics.csv)."""
+    from .files import read_csv_rows, write_json
+    from .resume import resume_point
+
+    out = Path(out)
+    setup = {"config": cfg.to_dict(), "delay": delay, "loss": loss, "procs": procs}
     opts = ActorOptions.private(procs=procs, delay=delay, loss=loss)
-    result = run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None)
+    point, earlier = None, 0.0
+    if (out / "trial.json").exists():
+        if json.loads((out / "trial.json").read_text()) != json.loads(json.dumps(setup)):
+            raise RunFailed(f"{out} holds part of a trial of another setup; remove it to start that trial over")
+        try:
+            point = resume_point(out, split_ids(cfg.n_modules, procs))
+        except ValueError:
+            point = None  # cut short before every part checkpointed: start over
+    if point is None:
+        if out.exists():
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+        write_json(out / "trial.json", setup)
+    else:
+        earlier = sum(float(r["wall_s"]) for r in read_csv_rows(out / "metrics.csv", point.episode))
+        if progress:
+            progress(point.episode)
+    result = run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None, resume=point)
     if result.failure:
         raise RunFailed(f"actor run in {out}: {result.failure}")
-    return result
+    return replace(result, world={**result.world, "resumed_s": earlier}) if point else result

@@ -339,11 +339,11 @@ def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_
     for key, delay, loss in (("zenoh", "0", "0.0"), ("zenoh-delay", "exp:1ms", "0.0"), ("zenoh-loss", "0", "0.1")):
         assert (tags[key]["engine"], tags[key]["delay"], tags[key]["loss"]) == ("actors", delay, loss)
         theta, cfg = load_policy(tmp_path / key / "trial-000.npz")
-        assert (cfg.activation, cfg.mode, cfg.agreement) == ("snapshot", "async", "push-sum")
+        assert (cfg.activation, cfg.mode, cfg.agreement, cfg.theta_rounds) == ("snapshot", "async", "push-sum", 1)
         rows = _rows(tmp_path / key / "trial-000-run" / "metrics.csv")
         assert len(rows) == SCALES["tiny"].episodes
         agree_sent[key] = int(rows[-1]["agree_messages"])
-    every = SCALES["tiny"].episodes * 15 * 10  # K = 10 rounds, 15 modules
+    every = SCALES["tiny"].episodes * 15 * (10 + 1)  # K = 10 rounds and one theta round, 15 modules
     assert agree_sent["zenoh"] == every
     assert 0.97 * every < agree_sent["zenoh-delay"] < every  # some were still in their delay at a report
     assert 0.8 * every < agree_sent["zenoh-loss"] < 0.97 * every  # the shim dropped about 10 %

@@ -107,3 +107,47 @@ def test_run_killed_whole_and_resumed_ends_with_the_uninterrupted_theta(tmp_path
     assert [r.split(",")[1] for r in rows] == learned
     assert json.loads((out / "config.json").read_text())["resumed_from_episode"] <= killed_at
     assert not list(out.rglob("*.tmp"))
+
+
+TRIAL = ("import json; from srmr_actors.config import RunConfig; from srmr_actors.launcher import learn_over_zenoh; "
+         "learn_over_zenoh(RunConfig.from_dict(json.loads({cfg!r})), {out!r})")
+
+
+def test_actor_trial_cut_short_goes_on_from_its_checkpoint(tmp_path):
+    """An experiment's trial over Zenoh killed mid-way resumes from its checkpoint, and counts the
+    earlier sitting's wall time, when run again with the same setup."""
+    from srmr_actors.config import RunConfig
+    from srmr_actors.files import read_csv_rows
+    from srmr_actors.launcher import RunFailed, learn_over_zenoh
+
+    cfg = RunConfig(shape="3x2", episodes=300, steps=6, learner="agree-all", agreement="metropolis", rounds=2,
+                    alpha=0.05, seed=3)
+    out = tmp_path / "trial-000-run"
+    code = TRIAL.format(cfg=cfg.to_json(), out=str(out))
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        done = 0
+        while time.monotonic() < deadline and proc.poll() is None and done < 40:
+            time.sleep(0.05)
+            done = len(read_csv_rows(out / "metrics.csv")) if (out / "metrics.csv").exists() else 0
+        assert done >= 40 and proc.poll() is None, "the trial did not get far enough to be killed mid-way"
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    before = read_csv_rows(out / "metrics.csv")
+    assert len(before) < 300
+    with pytest.raises(RunFailed, match="another setup"):
+        learn_over_zenoh(cfg.replace(seed=4), out)
+    ticks = []
+    result = learn_over_zenoh(cfg, out, progress=ticks.append)
+    assert not result.failure and len(result.rewards) == 300
+    resumed_at = ticks[0]
+    assert 10 <= resumed_at <= len(before) and sum(ticks) == 300  # went on, did not start over
+    earlier = sum(float(r["wall_s"]) for r in before[:resumed_at])
+    assert result.world["resumed_s"] == pytest.approx(earlier, rel=1e-6)
+    after = read_csv_rows(out / "metrics.csv")
+    assert [r["reward"] for r in after[:resumed_at]] == [r["reward"] for r in before[:resumed_at]]

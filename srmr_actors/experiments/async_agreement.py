@@ -1,11 +1,13 @@
 """``async-agreement``: what asynchrony, delay and loss do to distributed GAPS at the thesis' scale.
 
-agree-all on 5x3 (pre-screened) learning over Zenoh with snapshot activation and asynchronous robust
-push-sum agreement (K = 10 rounds, 2 module processes), under no shim, an exponential delay of
-1 ms mean on every agreement message, and 10 % loss of them, beside the in-process synchronous
-learner (agree-all, metropolis, K = 10, sequential turns) with the same seeds. Every condition
-learns the scale's episodes (100,000 at full scale). Mean ± s.e. over the trials; each trial's
-wall time is in its record.
+agree-all with theta mixing (the project's best fully distributed learner: K = 10 rounds on reward
+and experience, then M = 1 round on theta) on 5x3 (pre-screened) learning over Zenoh with snapshot
+activation and asynchronous robust push-sum agreement (2 module processes), under no shim, an
+exponential delay of 1 ms mean on every agreement message, and 10 % loss of them, beside the
+in-process synchronous learner (the same learner with metropolis agreement and sequential turns)
+with the same seeds. Every condition learns the scale's episodes (100,000 at full scale). Mean ±
+s.e. over the trials; each trial's wall time (over every sitting, for a trial resumed from its
+checkpoint) is in its record.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ SHIMS: tuple[tuple[str, str, str, float], ...] = (
 
 
 def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
-    cfg = base.replace(shape="5x3", prescreen=True, support="off", learner="agree-all", rounds=10, theta_rounds=0)
+    cfg = base.replace(shape="5x3", prescreen=True, support="off", learner="agree-all", rounds=10, theta_rounds=1)
     conds = [Condition("in-process", "in process, sync metropolis, sequential",
                        cfg.replace(agreement="metropolis", mode="sync"))]
     zenoh = cfg.replace(agreement="push-sum", mode="async", activation="snapshot")
@@ -54,7 +56,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
         summary["conditions"][c.key] = {**stuck_stats(recs), "wall_time_s": walls}
         if recs:
             curves[c.label] = curve_runs(recs)
-    table = Table("async-agreement", "agree-all on 5x3 over Zenoh (async push-sum, snapshot turns) under "
+    table = Table("async-agreement", "agree-all with theta mixing on 5x3 over Zenoh (async push-sum, snapshot turns) under "
                   "delay and loss, beside the in-process synchronous learner",
                   ("condition", "episodes", "reward, last 1,000 episodes", "test displacement", f"stuck / {runs}",
                    "wall min / trial", "episodes / s"),

@@ -191,6 +191,7 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
     start = time.perf_counter()
     cfg = trial.config
     theta0 = frozen = None
+    earlier = 0.0  # an actor trial resumed from its checkpoint: the earlier sittings' time
     if trial.condition.prespec is not None:
         theta0, frozen = prespecified_policy(cfg, trial.condition.prespec, seed=cfg.seed)
     if _on_actors(trial):
@@ -199,6 +200,7 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
         result = learn_over_zenoh(cfg, Path(out) / trial.condition.key / f"{trial.stem}-run",
                                   delay=trial.condition.tags.get("delay", "0"),
                                   loss=float(trial.condition.tags.get("loss", 0.0)), progress=progress)
+        earlier = float(result.world.get("resumed_s", 0.0))
     else:
         result = train(cfg, theta0=theta0, frozen=frozen, progress=progress)
     test = evaluate_policy(result.theta, cfg, runs=trial.test_runs, steps=cfg.steps, seed=trial.test_seed)
@@ -208,7 +210,7 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
         displacement=[float(d) for d in test.displacement], displacement_mean=test.mean,
         last_1000_mean=float(result.rewards[-min(1000, len(result.rewards)):].mean()),
         curve_episode=[int(e) for e in episodes], curve_reward=[float(r) for r in rewards],
-        wall_time_s=time.perf_counter() - start, finished=datetime.now(UTC).isoformat(timespec="seconds"),
+        wall_time_s=earlier + time.perf_counter() - start, finished=datetime.now(UTC).isoformat(timespec="seconds"),
         code=code_version(), policy_tv=_finite_or_none(test.policy_tv),
         final_lambda2=_finite_or_none(test.final_lambda2),
         agree_rounds_mean=float(result.agree_rounds.mean()) if hasattr(result, "agree_rounds") else None)
