@@ -29,7 +29,9 @@ class Case:
 
 
 def _cases(episodes: int, big_episodes: int, steps: int = 50, rounds: int = 10) -> list[Case]:
-    base = RunConfig(shape="5x3", episodes=episodes, learner="agree-all", rounds=rounds, steps=steps)
+    # no theta rounds: the skeleton's pattern has the K agreement rounds only, so that a round
+    # of the run and a round of its skeleton carry the same messages
+    base = RunConfig(shape="5x3", episodes=episodes, learner="agree-all", rounds=rounds, steps=steps, theta_rounds=0)
     return [
         Case("5x3-sequential", base),
         Case("5x3-snapshot", base.replace(activation="snapshot")),
