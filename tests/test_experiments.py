@@ -351,3 +351,23 @@ def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_
     write_report(plan)
     md = (tmp_path / "report.md").read_text()
     assert "Finished: 4 of 4 trials" in md and "10 % loss" in md and "wall min / trial" in md
+
+
+def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
+    """A Zenoh trial cut short (its run directory holds metrics so far, no record) is reported as
+    under way, with its episodes, its reward so far and its curve, not as finished."""
+    plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
+    run = tmp_path / "zenoh" / "trial-000-run"
+    run.mkdir(parents=True)
+    rewards = np.linspace(0.0, 3.0, 25)
+    (run / "metrics.csv").write_text("episode,reward,wall_s\n" + "".join(
+        f"{k + 1},{r},0.5\n" for k, r in enumerate(rewards)) + "26,9")  # a partial last line is ignored
+    report = write_report(plan)
+    md = (tmp_path / "report.md").read_text()
+    section = md[md.index("## Under way"):].split("\n## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert rows == [f"| Zenoh, async push-sum, snapshot, no shim | 0 | 25 of 40 | {rewards.mean():.2f} "
+                    f"| 0 min 12 s | 2.0 |"]  # only the trial whose run directory is there
+    assert report.figures[-1].name == "async-agreement-under-way"
+    assert (tmp_path / "async-agreement-under-way.png").read_bytes()[:4] == b"\x89PNG"
+    assert "Finished: 0 of 4 trials" in md

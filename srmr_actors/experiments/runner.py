@@ -9,6 +9,8 @@ Layout of an experiment's directory::
     <condition>/trial-007.T500.json   a re-test of the stored policy at another horizon (``retest``)
     trials.csv, curves.csv    every finished trial, and its downsampled learning curve
     <table>.csv, <figure>.png, summary.json, report.md   the report over the finished trials
+    <condition>/trial-007-run/ an actor trial's run directory (checkpoints, metrics.csv): a trial
+                              cut short goes on from it, and the report shows it as under way
 
 A trial whose record is present, readable and of the same config is not run again; a record of a
 different config is refused (use another directory), never silently overwritten.
@@ -30,7 +32,7 @@ import numpy as np
 from ..config import RunConfig
 from ..engine import train
 from ..evaluate import evaluate_policy
-from ..files import write_atomic, write_csv, write_json
+from ..files import read_csv_rows, write_atomic, write_csv, write_json
 from ..launcher import learn_over_zenoh
 from ..policy import load_policy, save_policy
 from ..provenance import code_version
@@ -41,6 +43,7 @@ from .base import (
     TEST_SEED_OFFSET,
     Condition,
     Experiment,
+    Figure,
     Report,
     Retest,
     Scale,
@@ -418,6 +421,63 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
             f"time in all.")
 
 
+@dataclass(frozen=True)
+class UnderWay:
+    """An actor trial cut short or still running: what its run directory holds so far."""
+
+    trial: Trial
+    rewards: np.ndarray
+    """Learning reward per episode so far (its metrics.csv)."""
+    wall_s: float
+    """The episodes' wall time so far, over every sitting."""
+
+
+def _under_way(plan: Plan) -> list[UnderWay]:
+    found = []
+    for t in plan.pending:
+        metrics = plan.out / t.condition.key / f"{t.stem}-run" / "metrics.csv"
+        if _on_actors(t) and metrics.exists():
+            rows = read_csv_rows(metrics)
+            if rows:
+                found.append(UnderWay(t, np.array([float(r["reward"]) for r in rows]),
+                                      float(sum(float(r["wall_s"]) for r in rows))))
+    return found
+
+
+def _under_way_lines(plan: Plan, under_way: list[UnderWay]) -> list[str]:
+    lines = ["## Under way", "",
+             "Actor trials cut short or still running (the same command goes on from their checkpoints):", "",
+             "| condition | trial | episodes so far | reward, last 1,000 episodes so far | wall time so far | episodes / s |",
+             "|---|---|---|---|---|---|"]
+    for u in under_way:
+        tail = u.rewards[-min(1000, len(u.rewards)):].mean()
+        lines.append(f"| {u.trial.condition.label} | {u.trial.index} | {len(u.rewards):,} of "
+                     f"{u.trial.config.episodes:,} | {tail:.2f} | {_hms(u.wall_s)} | {len(u.rewards) / u.wall_s:.1f} |")
+    return [*lines, "", "Their curves so far are in the last figure below.", ""]
+
+
+def _under_way_figure(plan: Plan, records: Mapping[str, list[TrialRecord]], under_way: list[UnderWay]) -> Figure:
+    from .figures import CurvePanel, curves_png
+
+    seeds = {u.trial.config.seed for u in under_way}
+    curves = {}
+    for c in plan.conditions:
+        same = [r for r in records[c.key] if r.seed in seeds]
+        if same:
+            curves[f"{c.label}, finished"] = (np.asarray(same[0].curve_episode), np.array([r.curve_reward for r in same]))
+    for u in under_way:
+        episodes, rewards = downsample(u.rewards, max(1, u.trial.curve_points * len(u.rewards)
+                                                       // u.trial.config.episodes))
+        curves[f"{u.trial.condition.label}, {len(u.rewards):,} episodes so far"] = (episodes, rewards[None, :])
+    reach = max(len(u.rewards) for u in under_way)
+    near = {label: (x[x <= reach], runs[:, x <= reach]) for label, (x, runs) in curves.items()}
+    seed = f"seed {', '.join(map(str, sorted(seeds)))}"
+    png = curves_png([CurvePanel(seed, curves), CurvePanel(f"{seed}: the first {reach:,} episodes", near)],
+                     title=f"{plan.experiment.name}: learning so far")
+    return Figure(f"{plan.experiment.name}-under-way",
+                  "Learning so far: the trials under way beside the finished trials of the same seed", png)
+
+
 def write_report(plan: Plan) -> Report:
     """Re-read the finished trials and write the report's tables, figures, CSVs and report.md."""
     plan = plan_experiment(plan.experiment.name, out=plan.out, scale=plan.scale, trials=plan.trials_per_condition,
@@ -425,6 +485,9 @@ def write_report(plan: Plan) -> Report:
     out = plan.out
     records = plan.records()
     report = plan.experiment.report(plan.conditions, records, plan.scale, plan.trials_per_condition)
+    under_way = _under_way(plan)
+    if under_way:
+        report = replace(report, figures=(*report.figures, _under_way_figure(plan, records, under_way)))
     n_done, n_all = len(plan.done), len(plan.trials)
     complete = sum(len(v) == plan.trials_per_condition for v in records.values())
     sessions = _sessions(out)
@@ -448,6 +511,8 @@ def write_report(plan: Plan) -> Report:
              (f"Finished: {n_done} of {n_all} trials ({complete} of {len(plan.conditions)} conditions complete, "
              f"{plan.trials_per_condition} trials each, {plan.scale.episodes:,} episodes x {plan.scale.steps} steps). "
              f"{_timing(sessions, records)}"), ""]
+    if under_way:
+        lines += _under_way_lines(plan, under_way)
     for table in report.tables:
         lines += [f"## {table.title}", "", table.markdown(), ""]
         if table.note:
