@@ -58,6 +58,7 @@ async def main(endpoint, run, n, seconds):
         ctl = bus.subscribe(keys.world_ctl(run))
         ep = 0
         rounds = 0
+        heard = False  # the oversized payloads go out once the world runs (everyone subscribed), then every 20 rounds
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             while len(ctl):
@@ -66,6 +67,8 @@ async def main(endpoint, run, n, seconds):
                 except Reject:
                     continue  # our own garbage, echoed back
                 ep = m.ep
+                if not heard:
+                    heard, rounds = True, 0
                 if m.body["cmd"] == "stop" and m.body.get("reason") != "intruder":
                     end = 0
             for kind, key, src in targets:
@@ -80,7 +83,7 @@ async def main(endpoint, run, n, seconds):
                 if ep >= 1:
                     put(msgpack.packb({**header(run, ep - 1, 0, src), **ok[kind]}), "episode")
                 put(msgpack.packb({**header(run, ep, 0, src), **bad[kind]}), "range")
-                if rounds % 20 == 0:
+                if heard and rounds % 20 == 0:
                     put(b"\x00" * (2 << 20), "oversized")
             rounds += 1
             await asyncio.sleep(0.05)
