@@ -112,6 +112,14 @@ def test_compare_overlays_trials_with_their_standard_error_and_prints_a_table(tm
     assert rows[str(single)][1:5] == ["local", "3x2", "1", "40"]
     p = srmr("compare", trials, tmp_path / "nothing", "--out", png)
     assert p.returncode == 2 and "holds no metrics.csv" in p.stderr
+    p = srmr("compare", trials, single, "--out", png, "--first", "30", "--last", "10")  # the same first episodes
+    assert p.returncode == 0, p.stderr
+    rows = {line.split()[0]: line.split() for line in p.stdout.splitlines() if line.startswith(str(tmp_path))}
+    first = np.mean([float(r["reward"]) for r in csv.DictReader((single / "metrics.csv").open())][20:30])
+    assert rows[str(single)][4] == "30" and rows[str(trials)][4] == "30"
+    assert float(rows[str(single)][6]) == pytest.approx(first, abs=1e-3)
+    p = srmr("compare", trials, "--out", png, "--first", "0")
+    assert p.returncode == 2 and "--first 0" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
 def test_agree_and_run_read_actor_options_from_a_config_and_flags_still_win(tmp_path):

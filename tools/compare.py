@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -60,11 +60,19 @@ def _tail(c: Curves, last: int) -> tuple[float, float]:
     return float(per_trial.mean()), float(se)
 
 
-def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window: int | None = None) -> list[Curves]:
-    """Plot every directory's curve into ``out`` (PNG) and print a table; returns what was read."""
+def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window: int | None = None,
+            first: int | None = None) -> list[Curves]:
+    """Plot every directory's curve into ``out`` (PNG) and print a table; returns what was read.
+
+    ``first``: only the first that many episodes of each (runs of different lengths, or one still
+    going, compared over the same episodes)."""
     if not dirs:
         raise ValueError("compare needs at least one results directory")
+    if first is not None and first < 1:
+        raise ValueError(f"--first {first}: need a number of episodes >= 1")
     curves = [read_curves(d) for d in dirs]
+    if first is not None:
+        curves = [replace(c, rewards=c.rewards[:, :first]) for c in curves]
     labels = [c.label for c in curves]
     if len(set(labels)) < len(labels):
         raise ValueError(f"results directories given twice: {sorted({x for x in labels if labels.count(x) > 1})}")
@@ -84,7 +92,7 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
 
 
 def _main(args: argparse.Namespace) -> int:
-    compare(args.dirs, args.out, last=args.last, window=args.window)
+    compare(args.dirs, args.out, last=args.last, window=args.window, first=args.first)
     return 0
 
 
@@ -96,4 +104,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--last", type=int, default=1000, metavar="E",
                    help="the table's reward is the mean over the last E episodes (default: 1000)")
     p.add_argument("--window", type=int, metavar="W", help="smoothing window in episodes (default: 1%% of the longest)")
+    p.add_argument("--first", type=int, metavar="E",
+                   help="compare the first E episodes of every directory (default: all of them)")
     p.set_defaults(func=_main)
