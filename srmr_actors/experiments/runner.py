@@ -31,7 +31,7 @@ import numpy as np
 
 from ..config import RunConfig
 from ..engine import train
-from ..evaluate import evaluate_policy
+from ..evaluate import Evaluation, evaluate_policy
 from ..files import read_csv_rows, write_atomic, write_csv, write_json
 from ..launcher import learn_over_zenoh
 from ..policy import load_policy, save_policy
@@ -200,7 +200,7 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
     if _on_actors(trial):
         if theta0 is not None:
             raise ValueError(f"condition {trial.condition.key}: the actor engine starts from zero policies")
-        result = learn_over_zenoh(cfg, Path(out) / trial.condition.key / f"{trial.stem}-run",
+        result = learn_over_zenoh(cfg, _run_dir(Path(out), trial),
                                   delay=trial.condition.tags.get("delay", "0"),
                                   loss=float(trial.condition.tags.get("loss", 0.0)), progress=progress)
         earlier = float(result.world.get("resumed_s", 0.0))
@@ -209,13 +209,11 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
     test = evaluate_policy(result.theta, cfg, runs=trial.test_runs, steps=cfg.steps, seed=trial.test_seed)
     episodes, rewards = downsample(result.rewards, trial.curve_points)
     record = TrialRecord(
-        **trial.identity(), n_stuck=test.n_stuck, stuck=[bool(s) for s in test.stuck],
-        displacement=[float(d) for d in test.displacement], displacement_mean=test.mean,
+        **trial.identity(), **_test_fields(test),
         last_1000_mean=float(result.rewards[-min(1000, len(result.rewards)):].mean()),
         curve_episode=[int(e) for e in episodes], curve_reward=[float(r) for r in rewards],
         wall_time_s=earlier + time.perf_counter() - start, finished=datetime.now(UTC).isoformat(timespec="seconds"),
-        code=code_version(), policy_tv=_finite_or_none(test.policy_tv),
-        final_lambda2=_finite_or_none(test.final_lambda2),
+        code=code_version(),
         agree_rounds_mean=float(result.agree_rounds.mean()) if hasattr(result, "agree_rounds") else None)
     path = _record_path(Path(out), trial)
     save_policy(path.with_suffix(".npz"), result.theta, cfg)
@@ -223,8 +221,21 @@ def run_trial(trial: Trial, out: str | Path, progress: Callable[[int], None] | N
     return record
 
 
+def _test_fields(test: Evaluation) -> dict:
+    """What a trial record and a re-test keep of a test (nan figures, for one shared table or no
+    agreement, as None)."""
+    return {"n_stuck": test.n_stuck, "stuck": [bool(s) for s in test.stuck],
+            "displacement": [float(d) for d in test.displacement], "displacement_mean": test.mean,
+            "policy_tv": _finite_or_none(test.policy_tv), "final_lambda2": _finite_or_none(test.final_lambda2)}
+
+
 def _finite_or_none(value: float) -> float | None:
     return None if np.isnan(value) else float(value)
+
+
+def _run_dir(out: Path, trial: Trial) -> Path:
+    """An actor trial's run directory (checkpoints, metrics.csv): kept when it is cut short."""
+    return out / trial.condition.key / f"{trial.stem}-run"
 
 
 def _retest_one(trial: Trial, out: str, steps: int, progress: Callable[[int], None]) -> Retest:
@@ -232,11 +243,8 @@ def _retest_one(trial: Trial, out: str, steps: int, progress: Callable[[int], No
     path = _retest_path(Path(out), trial, steps)
     theta, cfg = load_policy(path.parent / f"{trial.stem}.npz")
     test = evaluate_policy(theta, cfg, runs=trial.test_runs, steps=steps, seed=trial.test_seed)
-    result = Retest(steps=steps, test_seed=trial.test_seed, test_runs=trial.test_runs, n_stuck=test.n_stuck,
-                    stuck=[bool(s) for s in test.stuck], displacement=[float(d) for d in test.displacement],
-                    displacement_mean=test.mean, code=code_version(),
-                    finished=datetime.now(UTC).isoformat(timespec="seconds"), policy_tv=_finite_or_none(test.policy_tv),
-                    final_lambda2=_finite_or_none(test.final_lambda2))
+    result = Retest(steps=steps, test_seed=trial.test_seed, test_runs=trial.test_runs, **_test_fields(test),
+                    code=code_version(), finished=datetime.now(UTC).isoformat(timespec="seconds"))
     write_json(path, result.to_dict())
     progress(1)
     return result
@@ -435,7 +443,7 @@ class UnderWay:
 def _under_way(plan: Plan) -> list[UnderWay]:
     found = []
     for t in plan.pending:
-        metrics = plan.out / t.condition.key / f"{t.stem}-run" / "metrics.csv"
+        metrics = _run_dir(plan.out, t) / "metrics.csv"
         if _on_actors(t) and metrics.exists():
             rows = read_csv_rows(metrics)
             if rows:

@@ -5,4 +5,5 @@ pure users such as the in-process engine and the actor protocol never load zenoh
 submodules that open sessions (bus, config, pingpong, router, skeleton) import it.
 """
 
-__all__ = ["acl", "bus", "certs", "codec", "config", "keys", "messages", "pingpong", "router", "shim", "skeleton"]
+__all__ = ["access", "auth", "bus", "certs", "codec", "config", "keys", "messages", "pingpong", "router", "shim",
+           "skeleton"]
