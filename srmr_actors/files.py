@@ -92,3 +92,8 @@ def read_csv_rows(path: str | Path, limit: int | None = None) -> list[dict[str, 
         text = text[:text.rfind("\n") + 1]
     rows = list(csv.DictReader(io.StringIO(text)))
     return rows if limit is None else rows[:limit]
+
+
+def column_sum(rows: list[dict[str, str]], name: str) -> float:
+    """The sum of one numeric column of :func:`read_csv_rows`' rows (e.g. a run's ``wall_s``)."""
+    return float(sum(float(r[name]) for r in rows))

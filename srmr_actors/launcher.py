@@ -427,7 +427,7 @@ def collect(cfg: RunConfig, out: Path, seconds: float | None = None, extra: dict
             failure: str = "") -> ActorRun:
     """Merge out/parts/ into out/policy.npz and the modules' counts into world.json, whatever ended
     the run; ``seconds`` defaults to the sum of the episodes' wall times."""
-    from .files import read_csv_rows, write_json
+    from .files import column_sum, read_csv_rows, write_json
     from .policy import save_policy
 
     world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
@@ -451,7 +451,7 @@ def collect(cfg: RunConfig, out: Path, seconds: float | None = None, extra: dict
     rows = read_csv_rows(out / "metrics.csv") if (out / "metrics.csv").exists() else []
     rewards = np.array([float(r["reward"]) for r in rows])
     if seconds is None:
-        seconds = float(sum(float(r["wall_s"]) for r in rows))
+        seconds = column_sum(rows, "wall_s")
     files = tuple(name for name in ("config.json", "metrics.csv", "policy.npz", "world.json")
                   if (out / name).exists())
     return ActorRun(out, theta, rewards, world.get("stop_reason", ""), world, seconds, failure, files)
@@ -470,7 +470,7 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
     The run checkpoints as ``srmr run`` does, so a trial cut short goes on from its newest checkpoint
     when it is run again with the same setup (``trial.json`` in ``out`` says which); the result's
     ``world["resumed_s"]`` is then the wall time of the earlier sittings' episodes (from metrics.csv)."""
-    from .files import read_csv_rows, write_json
+    from .files import column_sum, read_csv_rows, write_json
     from .resume import resume_point
 
     out = Path(out)
@@ -490,7 +490,7 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
         out.mkdir(parents=True)
         write_json(out / "trial.json", setup)
     else:
-        earlier = sum(float(r["wall_s"]) for r in read_csv_rows(out / "metrics.csv", point.episode))
+        earlier = column_sum(read_csv_rows(out / "metrics.csv", point.episode), "wall_s")
         if progress:
             progress(point.episode)
     result = run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None, resume=point)

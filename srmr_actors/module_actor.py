@@ -33,7 +33,7 @@ from .resume import restore_modules, save_modules_checkpoint
 from .streams import shim_seed
 from .transport import keys
 from .transport.bus import Bus, Received
-from .transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
+from .transport.codec import WORLD, Message, Reject, RejectCounter, SeqGuard, decode
 from .transport.messages import AGREE, CTL, OBS, REWARD
 from .transport.shim import Shim, parse_delay
 from .waiting import wait_until
@@ -132,7 +132,9 @@ class ModuleActor:
         t0 = time.perf_counter()
         while not ag.done(time.perf_counter() - t0):
             k = ag.wire_round
-            self.agree_out.put(ag.outgoing(), ep=ag.episode, t=k)
+            body = ag.outgoing()
+            seq = self.agree_out.put(body, ep=ag.episode, t=k)
+            host.own_values.keep(self.agree_out.last_payload, ag.episode, k, self.mid, seq, body)
             if cfg.mode == "sync":
                 await host.wait(self, lambda: host.inbox.has_round(ag.episode, k, ag.nbrs))
                 ag.take_round(host.inbox)
@@ -142,11 +144,34 @@ class ModuleActor:
                 ag.take_latest(host.inbox)
             host.inbox.prune(ag.episode)
             times.append(time.time())
+        host.own_values.prune(ag.episode)
         return times
 
     def ready(self) -> None:
         """Tell the world this module is subscribed and meshed."""
         self.stats_out.put(READY_BODY, ep=self.ep, t=0)  # a resumed module is ready for its episode
+
+
+class OwnValues:
+    """This process's own agreement values, by their bytes: zenoh hands each back to the process's
+    own wildcard subscriber, and filing it needs no decoding of what was just encoded here (a second
+    copy of the same bytes, a replay, finds nothing and is decoded and refused as before)."""
+
+    def __init__(self, run: str) -> None:
+        self._run = run
+        self._sent: dict[bytes, Message] = {}
+
+    def keep(self, payload: bytes, ep: int, k: int, mid: int, seq: int, body: dict) -> None:
+        self._sent[payload] = Message(self._run, ep, k, mid, seq, 0, body)
+
+    def take(self, payload: bytes) -> Message | None:
+        """The message these bytes encode, if this process sent them and they have not come back yet."""
+        return self._sent.pop(payload, None)
+
+    def prune(self, ep: int) -> None:
+        """Forget values of episodes before ep - 1: the shim dropped them, they will not come back."""
+        for payload in [p for p, m in self._sent.items() if m.ep < ep - 1]:
+            del self._sent[payload]
 
 
 class ModuleHost:
@@ -171,6 +196,7 @@ class ModuleHost:
             if (opts.delay != "0" or opts.loss > 0) else None
         self.actors = {mid: ModuleActor(mid, self) for mid in ids}
         self.inbox = AgreementInbox(cfg)
+        self.own_values = OwnValues(opts.run)
         self.agree_in = bus.subscribe(keys.module_wildcard(opts.run, "agree"))
         self.ctl_in = bus.subscribe(keys.world_ctl(opts.run))
         self.stopped = asyncio.Event()
@@ -190,9 +216,11 @@ class ModuleHost:
                 if src is None or src >= self.n_modules:
                     raise Reject("sender", f"key {rec.key} names no module of this run")
                 floor = self.min_ep
-                m = decode(rec.payload, AGREE, run=run, senders={src}, min_ep=max(0, floor - 1),
-                           max_ep=floor + 1, limits={"n_modules": self.n_modules})
-                self.bounds.agree(m.body, m.t)
+                m = self.own_values.take(rec.payload) if src in self.actors else None
+                if m is None:
+                    m = decode(rec.payload, AGREE, run=run, senders={src}, min_ep=max(0, floor - 1),
+                               max_ep=floor + 1, limits={"n_modules": self.n_modules})
+                    self.bounds.agree(m.body, m.t)
                 if m.ep < floor:
                     continue  # the last round of the previous episode, for another process's modules
                 self.agree_seqs.check(rec.key, m)

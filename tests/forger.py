@@ -6,6 +6,8 @@ ATTACK is one of:
   huge-reward   a reward to module 0 for the current episode with r = 1e300
   replay-ready  module 0's own seq-0 "ready" stats, republished in episode 0's end-of-episode barrier
                 (as soon as module 0's reward for episode 0 is out)
+  replay-agree  module 0's first agreement value, republished as soon as it is heard (its own process
+                knows those bytes as its own: the copy must still be refused as a replay)
   stop          a world/ctl stop with the world's sender id
   act           an action for module 0 that it did not choose
 Prints "sent ATTACK" once the message is out at that moment, or, if the forger never hears the run
@@ -26,7 +28,7 @@ from srmr_actors.transport.config import zenoh_config
 from srmr_actors.transport.messages import CTL
 
 
-def forged(run: str, attack: str, ep: int, steps: int, ready: bytes | None) -> tuple[str, bytes]:
+def forged(run: str, attack: str, ep: int, steps: int, captured: bytes | None) -> tuple[str, bytes]:
     now = time.time_ns()
     if attack == "future-obs":
         return keys.obs(run, 0), encode(Header(run, 2**62, 0, WORLD, 1, now), {"obs": 5, "mask": 511, "turn": 0})
@@ -34,8 +36,8 @@ def forged(run: str, attack: str, ep: int, steps: int, ready: bytes | None) -> t
         body = {"r": 1e300, "nbrs": np.array([1], np.int32), "degs": np.array([2], np.int32), "n": 2,
                 "pos": np.array([0, 0], np.int32), "npos": np.array([1, 0], np.int32)}
         return keys.reward(run, 0), encode(Header(run, ep, steps, WORLD, ep, now), body)
-    if attack == "replay-ready":
-        return keys.stats(run, 0), ready
+    if attack in ("replay-ready", "replay-agree"):
+        return (keys.stats(run, 0) if attack == "replay-ready" else keys.agree(run, 0)), captured
     if attack == "stop":  # for the next episode, with a seq the world has not used yet: it lands whenever it comes
         return keys.world_ctl(run), encode(Header(run, ep + 1, 0, WORLD, 2 * ep + 3, now),
                                            {"cmd": "stop", "reason": "x"})
@@ -49,15 +51,26 @@ async def main(endpoint: str, run: str, attack: str, steps: int, seconds: float)
         ctl = bus.subscribe(keys.world_ctl(run))
         stats = bus.subscribe(keys.stats(run, 0))
         rewards = bus.subscribe(keys.reward(run, 0))
-        ready = None
+        captured = None
+        if attack == "replay-agree":
+            agree = bus.subscribe(keys.agree(run, 0))
+            try:
+                captured = (await agree.get(seconds)).payload
+            except TimeoutError:
+                print(f"missed {attack}", flush=True)
+                return
+            bus.put_raw(*forged(run, attack, 0, steps, captured))
+            await asyncio.sleep(0.5)
+            print(f"sent {attack}", flush=True)
+            return
         if attack == "replay-ready":
             try:
-                ready = (await stats.get(seconds)).payload
+                captured = (await stats.get(seconds)).payload
                 await rewards.get(seconds)  # episode 0 has been played: the world waits at its barrier
             except TimeoutError:
                 print(f"missed {attack}", flush=True)
                 return
-            bus.put_raw(*forged(run, attack, 0, steps, ready))
+            bus.put_raw(*forged(run, attack, 0, steps, captured))
             await asyncio.sleep(0.5)
             print(f"sent {attack}", flush=True)
             return
@@ -71,12 +84,12 @@ async def main(endpoint: str, run: str, attack: str, steps: int, seconds: float)
                 m = decode(rec.payload, CTL, run=run, senders={WORLD})
             except TimeoutError:
                 if attack in ("stop", "act"):
-                    bus.put_raw(*forged(run, attack, 1, steps, ready))
+                    bus.put_raw(*forged(run, attack, 1, steps, captured))
                 continue
             except Reject:
                 continue
             if m.body["cmd"] == "start" and m.ep >= at:
-                bus.put_raw(*forged(run, attack, m.ep, steps, ready))
+                bus.put_raw(*forged(run, attack, m.ep, steps, captured))
                 await asyncio.sleep(0.5)
                 print(f"sent {attack}", flush=True)
                 return

@@ -36,17 +36,19 @@ def _attack(tmp_path: Path, attack: str, *, secure: bool, seconds: float = 150, 
     return result, out.strip(), err
 
 
-@pytest.mark.parametrize("attack, where, kind", [
-    ("future-obs", "module_rejects", "episode"),
-    ("huge-reward", "module_rejects", "range"),
-    ("replay-ready", "rejects", "replay"),
-], ids=["obs-ep-2**62", "reward-1e300", "replayed-seq-0-ready"])
-def test_a_forged_message_is_refused_counted_and_changes_nothing(tmp_path, attack, where, kind):
+@pytest.mark.parametrize("attack, where, kind, least", [
+    ("future-obs", "module_rejects", "episode", 1),
+    ("huge-reward", "module_rejects", "range", 1),
+    ("replay-ready", "rejects", "replay", 1),
+    # both module processes hear every agreement value: each refuses the copy, module 0's own too
+    ("replay-agree", "module_rejects", "replay", 2),
+], ids=["obs-ep-2**62", "reward-1e300", "replayed-seq-0-ready", "replayed-agreement-value"])
+def test_a_forged_message_is_refused_counted_and_changes_nothing(tmp_path, attack, where, kind, least):
     """In a run without authentication (so the forger can reach it), the receivers' own checks."""
     result, out, err = _attack(tmp_path, attack, secure=False)
     assert out == f"sent {attack}", (out, err)
     assert result.failure == "" and result.stop_reason == "finished"
-    assert result.world[where][kind] >= 1, (result.world["rejects"], result.world["module_rejects"])
+    assert result.world[where][kind] >= least, (result.world["rejects"], result.world["module_rejects"])
     assert np.array_equal(result.theta, train(CFG).theta)
     assert np.abs(result.theta).max() < 1e3
 

@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from srmr_actors.config import RunConfig
+from srmr_actors.module_actor import OwnValues
 from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play, theta_to_body, vector_to_body
 from srmr_actors.streams import world_rng
-from srmr_actors.transport.codec import Reject
+from srmr_actors.transport.codec import Encoder, Reject, decode
+from srmr_actors.transport.messages import AGREE
 from world import Lattice, turn_order
 
 CFG = RunConfig(shape="4x3", episodes=2, steps=6, learner="agree-all", rounds=3, seed=5)
@@ -133,3 +135,22 @@ def test_a_module_answers_each_turn_once_and_agrees_from_its_inbox():
     core.mix(mixing)
     np.testing.assert_allclose(core.learner.theta, theta / 2)  # metropolis, two modules: the mean
     assert core.episode == 1
+
+
+def test_own_values_file_what_this_process_sent_once_and_forget_what_the_shim_dropped():
+    body = vector_to_body(np.array([2.5, 1.0, 0.0, 3.0, 0.0]), deg=2, size=2, push_sum=False)
+    payload = Encoder("r1", 4).encode(7, 3, 11, 0, body)
+    own = OwnValues("r1")
+    own.keep(payload, 7, 3, 4, 11, body)
+    m = own.take(payload)
+    wire = decode(payload, AGREE, run="r1", senders={4}, limits={"n_modules": 15})
+    assert (m.ep, m.t, m.src, m.seq) == (wire.ep, wire.t, wire.src, wire.seq)
+    assert m.body.keys() == wire.body.keys()
+    assert all(np.array_equal(m.body[k], wire.body[k]) for k in body)
+    assert own.take(payload) is None  # a second copy of the same bytes is a replay: it is decoded and refused
+    own.keep(payload, 7, 3, 4, 11, body)
+    own.prune(8)
+    assert own.take(payload) is not None  # the previous episode's late values may still come back
+    own.keep(payload, 7, 3, 4, 11, body)
+    own.prune(9)
+    assert own.take(payload) is None

@@ -32,7 +32,7 @@ import numpy as np
 from ..config import RunConfig
 from ..engine import train
 from ..evaluate import Evaluation, evaluate_policy
-from ..files import read_csv_rows, write_atomic, write_csv, write_json
+from ..files import column_sum, read_csv_rows, write_atomic, write_csv, write_json
 from ..launcher import learn_over_zenoh
 from ..policy import load_policy, save_policy
 from ..provenance import code_version
@@ -447,8 +447,7 @@ def _under_way(plan: Plan) -> list[UnderWay]:
         if _on_actors(t) and metrics.exists():
             rows = read_csv_rows(metrics)
             if rows:
-                found.append(UnderWay(t, np.array([float(r["reward"]) for r in rows]),
-                                      float(sum(float(r["wall_s"]) for r in rows))))
+                found.append(UnderWay(t, np.array([float(r["reward"]) for r in rows]), column_sum(rows, "wall_s")))
     return found
 
 

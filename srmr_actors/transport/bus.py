@@ -245,6 +245,8 @@ class Outbox:
         self._loop = loop
         self._on_close = on_close
         self._seq = 0
+        self.last_payload = b""
+        """The bytes of the last message given to :meth:`put` (sent, waiting out a delay, or dropped)."""
         self._sent = 0
         self._dropped = 0
         self._pending: set[asyncio.TimerHandle] = set()
@@ -278,7 +280,7 @@ class Outbox:
             if self._closed:
                 raise RuntimeError(f"outbox {self._key!r} is closed")
             seq = self._seq
-            payload = self._encoder.encode(ep, t, seq, time.time_ns(), body)
+            payload = self.last_payload = self._encoder.encode(ep, t, seq, time.time_ns(), body)
             self._seq += 1
             delay = 0.0 if self._shim is None else self._shim.draw(self._link)
             if delay is None:

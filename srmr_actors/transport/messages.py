@@ -119,8 +119,12 @@ class WireBounds:
 
     @staticmethod
     def _within(name: str, values, lo: float, hi: float) -> None:
-        values = np.atleast_1d(np.asarray(values, dtype=np.float64))
         slack = 1e-9 * max(1.0, abs(lo), abs(hi))  # rounding of convex combinations
+        if isinstance(values, (int, float)):  # a header-like scalar: no array to build
+            if values < lo - slack or values > hi + slack:
+                raise Reject("range", f"{name}={float(values)!r} is outside [{lo:g}, {hi:g}]")
+            return
+        values = np.asarray(values, dtype=np.float64)
         if len(values) and (values.min() < lo - slack or values.max() > hi + slack):
             worst = values[np.argmax(np.maximum(lo - values, values - hi))]
             raise Reject("range", f"{name}={worst!r} is outside [{lo:g}, {hi:g}]")
