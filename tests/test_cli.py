@@ -1,7 +1,9 @@
 """The srmr command line as a user runs it: subprocesses with timeouts."""
 
+import contextlib
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -82,6 +84,28 @@ def test_interrupt_stops_learning_and_leaves_no_partial_results(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err
     assert not out.exists() or not any(p.name.endswith(".tmp") for p in out.rglob("*"))
+
+
+def test_a_killed_run_stops_as_ctrl_c_does_with_one_line_and_its_results_so_far(tmp_path):
+    """``kill PID`` reaches only the command's own process: it must stop the world and the modules
+    itself, write what it has and say so (before, it died silently on the signal's default)."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*SRMR, "run", "--episodes", "100000", "--checkpoint-every", "2", "--out", str(out),
+                             "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "checkpoints").is_dir() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # its world and module processes too, on every path
+    assert proc.returncode == 130, err[-2000:]
+    assert err.strip().splitlines()[-1] == "srmr run: interrupted"
+    assert json.loads((out / "world.json").read_text())["stop_reason"] == "interrupted"
+    assert len((out / "metrics.csv").read_text().splitlines()) >= 3  # the header and two episodes at least
 
 
 def test_every_command_has_help():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 from srmr_actors.options import ActorOptions
@@ -231,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from srmr_actors.launcher import RunFailed
 
+    # ``kill`` ends a command as Ctrl-C does: children stopped, results so far written, one line
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         args = apply_config_file(parser, argv, args)
         return int(args.func(args) or 0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 
@@ -69,8 +68,6 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    # ``kill`` ends a run as Ctrl-C does: the pool is stopped and the session's record is closed
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
     return experiment(args.name, scale=args.scale, trials=args.trials, out=args.out, procs=args.procs,
                       seed=args.seed, alpha=args.alpha, report_only=args.report_only, retest_steps=args.retest,
                       quiet=args.quiet)
