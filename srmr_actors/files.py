@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
 import os
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_atomic", "write_json", "write_csv", "append_csv", "read_csv_rows", "check_writable"]
+__all__ = ["write_atomic", "write_json", "write_csv", "append_csv", "read_csv_rows", "column_sum", "check_writable",
+           "holding"]
 
 MIN_FREE_BYTES = 64 << 20
 """Free space a results directory needs before a run starts (policies and checkpoints are a few MiB)."""
@@ -33,6 +36,30 @@ def check_writable(out: str | Path, min_free: int = MIN_FREE_BYTES) -> Path:
     if free < min_free:
         raise ValueError(f"results directory {out}: only {free >> 20} MiB free, need {min_free >> 20} MiB")
     return out
+
+
+@contextlib.contextmanager
+def holding(out: str | Path) -> Iterator[Path]:
+    """Hold results directory ``out`` (made if missing) for one command: a second process that
+    would write there at the same time — the same experiment started twice, a run resumed while it
+    still runs, ``--force`` over a running run — is refused with ValueError instead of mixing its
+    files with ours. An advisory lock on the directory itself (flock): no file to leave behind,
+    and the kernel drops it when the process ends, however it ends."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        yield out  # not a directory: the command's own checks say so
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ValueError(f"{out}/ is being written by another srmr process; wait for it to end, "
+                             "or choose another --out") from None
+        yield out
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> Path:

@@ -108,6 +108,43 @@ def test_a_killed_run_stops_as_ctrl_c_does_with_one_line_and_its_results_so_far(
     assert len((out / "metrics.csv").read_text().splitlines()) >= 3  # the header and two episodes at least
 
 
+def test_a_results_directory_is_held_by_one_process_at_a_time(tmp_path):
+    from srmr_actors.files import holding
+
+    out = tmp_path / "new" / "out"
+    with holding(out) as held:
+        assert held.is_dir()
+        with pytest.raises(ValueError, match="being written by another srmr process"):
+            with holding(out):
+                pass  # a second open of the directory, as another process would make
+    with holding(out):
+        pass  # released at the end of the first
+
+
+def test_a_second_command_on_a_directory_in_use_is_refused_and_changes_nothing(tmp_path):
+    """Even with --force, which would otherwise empty the running run's directory under it."""
+    out = tmp_path / "r"
+    first = subprocess.Popen([*SRMR, "learn", "--episodes", "10000000", "--checkpoint-every", "100", "--out",
+                              str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "checkpoint.npz").is_file() and time.monotonic() < deadline and first.poll() is None:
+            time.sleep(0.5)
+        assert (out / "checkpoint.npz").is_file()
+        names = sorted(p.name for p in out.iterdir())
+        for args in (["learn", "--episodes", "50", "--force", "--out", str(out)], ["learn", "--resume", str(out)]):
+            p = srmr(*args)
+            assert p.returncode == 2, p.stderr
+            assert p.stderr.strip().splitlines()[-1] == (
+                f"srmr learn: error: {out}/ is being written by another srmr process; wait for it to end, "
+                "or choose another --out")
+        assert sorted(p.name for p in out.iterdir()) == names and first.poll() is None  # nothing emptied
+    finally:
+        first.kill()
+        first.communicate(timeout=30)
+
+
 def test_every_command_has_help():
     for cmd in ("learn", "evaluate", "bench"):
         p = srmr(cmd, "--help", timeout=60)

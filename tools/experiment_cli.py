@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 
 from srmr_actors.experiments.base import SCALES
 from srmr_actors.experiments.registry import experiment_names
+from srmr_actors.files import holding
 
 from .flags import add_flags
 
@@ -27,44 +29,46 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
 
     out = out or f"results/experiments/{name}-{scale}"
     plan = plan_experiment(name, out=out, scale=scale, trials=trials, seed=seed, alpha=alpha)
-    if retest_steps:
-        todo = len(plan.done) * len(retest_steps)
-        with tqdm(total=todo, unit="test", desc=f"{name} retest", disable=quiet) as bar:
-            ran = retest(plan, retest_steps, procs=procs, progress=bar.update)
-        if not quiet:
-            print(f"re-tested {ran} stored policies x horizons ({', '.join(map(str, retest_steps))} steps) "
-                  f"in {plan.out}/")
-        report_only = True
-    pending = plan.pending
-    if not quiet:
-        print(f"{plan.experiment.name} at scale {plan.scale.name}: {len(plan.conditions)} conditions x "
-              f"{plan.trials_per_condition} trials, {len(plan.done)} finished, "
-              f"{0 if report_only else len(pending)} to run; results in {plan.out}/")
-    if pending and not report_only:
-        bar = tqdm(total=plan.pending_episodes, unit="ep", unit_scale=True, desc=name, disable=quiet,
-                   smoothing=0.02)
-        start = time.perf_counter()
-        kept = [len(plan.done)]
-
-        def finished(record) -> None:
-            kept[0] += 1
+    # a report alone only reads what a running sitting writes; anything else holds the directory
+    with holding(plan.out) if retest_steps or not report_only else contextlib.nullcontext():
+        if retest_steps:
+            todo = len(plan.done) * len(retest_steps)
+            with tqdm(total=todo, unit="test", desc=f"{name} retest", disable=quiet) as bar:
+                ran = retest(plan, retest_steps, procs=procs, progress=bar.update)
             if not quiet:
-                bar.write(f"{record.condition} trial {record.index}: stuck {record.n_stuck}/{record.test_runs}, "
-                          f"displacement {record.displacement_mean:.2f}, {record.wall_time_s:.0f} s")
-
-        try:
-            with bar:
-                run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished)
-        except KeyboardInterrupt:
-            print(f"{kept[0]} trials are finished and kept in {plan.out}/; the same command resumes",
-                  file=sys.stderr)
-            raise
+                print(f"re-tested {ran} stored policies x horizons ({', '.join(map(str, retest_steps))} steps) "
+                      f"in {plan.out}/")
+            report_only = True
+        pending = plan.pending
         if not quiet:
-            print(f"ran {len(pending)} trials in {time.perf_counter() - start:.0f} s")
-    write_report(plan)
-    if not quiet:
-        print(f"report in {plan.out}/report.md")
-    return 0
+            print(f"{plan.experiment.name} at scale {plan.scale.name}: {len(plan.conditions)} conditions x "
+                  f"{plan.trials_per_condition} trials, {len(plan.done)} finished, "
+                  f"{0 if report_only else len(pending)} to run; results in {plan.out}/")
+        if pending and not report_only:
+            bar = tqdm(total=plan.pending_episodes, unit="ep", unit_scale=True, desc=name, disable=quiet,
+                       smoothing=0.02)
+            start = time.perf_counter()
+            kept = [len(plan.done)]
+
+            def finished(record) -> None:
+                kept[0] += 1
+                if not quiet:
+                    bar.write(f"{record.condition} trial {record.index}: stuck {record.n_stuck}/{record.test_runs}, "
+                              f"displacement {record.displacement_mean:.2f}, {record.wall_time_s:.0f} s")
+
+            try:
+                with bar:
+                    run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished)
+            except KeyboardInterrupt:
+                print(f"{kept[0]} trials are finished and kept in {plan.out}/; the same command resumes",
+                      file=sys.stderr)
+                raise
+            if not quiet:
+                print(f"ran {len(pending)} trials in {time.perf_counter() - start:.0f} s")
+        write_report(plan)
+        if not quiet:
+            print(f"report in {plan.out}/report.md")
+        return 0
 
 
 def _experiment(args: argparse.Namespace) -> int:

@@ -13,7 +13,7 @@ from srmr_actors.checkpoint import CHECKPOINT, TrainState, load_state, save_stat
 from srmr_actors.config import RunConfig
 from srmr_actors.engine import TrainResult, train
 from srmr_actors.evaluate import evaluate_gait
-from srmr_actors.files import check_writable
+from srmr_actors.files import check_writable, holding
 from srmr_actors.policy import load_policy, save_policy
 from srmr_actors.trials import run_trials
 from world.actions import N_ACTIONS
@@ -69,11 +69,19 @@ def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int
     ``resume=True`` continues the trial checkpointed in ``out`` (its config, not ``cfg``), and ends
     with the θ the uninterrupted trial would have. Ctrl-C writes the results up to the last checkpoint.
     """
-    theta0 = frozen = state = None
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint-every {checkpoint_every}: need a whole number of episodes >= 1")
+    if resume and not Path(out, CHECKPOINT).is_file():
+        raise ValueError(f"{Path(out, CHECKPOINT)}: no checkpoint to resume from")  # before holding makes out
+    with holding(out):
+        return _learn(cfg, Path(out), trials=trials, procs=procs, init_policy=init_policy, freeze_init=freeze_init,
+                      quiet=quiet, force=force, resume=resume, checkpoint_every=checkpoint_every)
+
+
+def _learn(cfg: RunConfig | None, out: Path, *, trials: int, procs: int | None, init_policy: str | None,
+           freeze_init: bool, quiet: bool, force: bool, resume: bool, checkpoint_every: int) -> list[TrainResult]:
+    theta0 = frozen = state = None
     if resume:
-        out = Path(out)
         state = load_state(out / CHECKPOINT)
         cfg, frozen, trials = state.config, state.frozen, 1
         if not quiet:

@@ -13,7 +13,7 @@ from tqdm import tqdm
 
 from srmr_actors.config import RunConfig
 from srmr_actors.evaluate import evaluate_gait
-from srmr_actors.files import check_writable
+from srmr_actors.files import check_writable, holding
 from srmr_actors.launcher import (
     ActorRun,
     RunFailed,
@@ -64,16 +64,17 @@ def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, qu
         cfg, opts, point = _resume(out)
     check_actor_config(cfg)
     check_before_launch(opts, Path(out))
-    if point is None:
-        out = claim_out(out, force)
-    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
-                 endpoint=opts.endpoint, **({"resumed_from_episode": point.episode} if point else {}))
-    if not quiet:
-        again = f", resuming at episode {point.episode}" if point else ""
-        print(f"run {opts.run} on {opts.endpoint}{again}, results in {out}/", flush=True)
-    secret = None if opts.tls else new_secret()  # TLS runs authenticate by certificate instead
-    with LiveView(opts, view_port, secret) if view else contextlib.nullcontext():
-        return _run(cfg, opts, out, quiet=quiet, trace=trace, point=point, secret=secret)
+    with holding(out):
+        if point is None:
+            out = claim_out(out, force)
+        write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
+                     endpoint=opts.endpoint, **({"resumed_from_episode": point.episode} if point else {}))
+        if not quiet:
+            again = f", resuming at episode {point.episode}" if point else ""
+            print(f"run {opts.run} on {opts.endpoint}{again}, results in {out}/", flush=True)
+        secret = None if opts.tls else new_secret()  # TLS runs authenticate by certificate instead
+        with LiveView(opts, view_port, secret) if view else contextlib.nullcontext():
+            return _run(cfg, opts, out, quiet=quiet, trace=trace, point=point, secret=secret)
 
 
 def _resume(out: Path):
