@@ -272,19 +272,13 @@ def test_srmr_experiment_runs_over_processes_resumes_and_reports(tmp_path):
     assert p.returncode == 2 and "trials 0" in p.stderr
 
 
-def _sigint_default() -> None:
-    """A child started from a shell without job control would otherwise inherit SIGINT ignored."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @pytest.mark.procs
 @pytest.mark.parametrize(("procs", "sig"), [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)])
 def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path, procs, sig):
     out = tmp_path / "st"
     p = subprocess.Popen([sys.executable, "-m", "tools.cli", "experiment", "stuck-table", "--scale", "quick",
                           "--trials", "1", "--procs", str(procs), "--quiet", "--out", str(out)],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=_sigint_default)
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120
         while not (out / "sessions.json").exists() and time.monotonic() < deadline and p.poll() is None:
