@@ -365,3 +365,16 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
     assert report.figures[-1].name == "async-agreement-under-way"
     assert (tmp_path / "async-agreement-under-way.png").read_bytes()[:4] == b"\x89PNG"
     assert "Finished: 0 of 4 trials" in md
+
+
+def test_the_wall_time_line_names_the_machines_its_sessions_ran_on_and_never_guesses_one():
+    """A run resumed on another machine spans both; with no session recorded, not the reader's machine."""
+    from types import SimpleNamespace
+
+    from srmr_actors.experiments.runner import _timing
+
+    records = {"c": [SimpleNamespace(finished="2026-12-14T20:00:00+00:00", wall_time_s=60.0)]}
+    intel = {"cpu_count": 2, "processor": "Intel", "elapsed_s": 100.0, "procs": 1, "running": False}
+    amd = {**intel, "processor": "AMD"}
+    assert _timing([intel, amd], records).startswith("Wall time on 2 cores, AMD; 2 cores, Intel: 3 min 20 s over 2")
+    assert _timing([], records).startswith("Wall time (machine not recorded): no session recorded")

@@ -410,8 +410,10 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
     ends = [datetime.fromisoformat(r.finished) for r in recs]
     starts = [e - timedelta(seconds=r.wall_time_s) for e, r in zip(ends, recs)]
     first, last = min(starts), max(ends)
-    cores = sessions[-1].get("cpu_count") if sessions else os.cpu_count()
-    cpu = sessions[-1].get("processor", "") if sessions else _processor()
+    # the machines the sessions ran on (a run may span several); none recorded: not this one's
+    machines = sorted({f"{x.get('cpu_count', '?')} cores, {x.get('processor') or 'unknown processor'}"
+                       for x in sessions})
+    where = f"on {'; '.join(machines)}" if machines else "(machine not recorded)"
     procs = ", ".join(str(p) for p in sorted({x.get("procs") for x in sessions})) or "?"
     notes = []
     killed = sum(bool(x.get("running")) for x in sessions[:-1])  # a later session started: these were killed
@@ -422,7 +424,7 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
     running = f" ({'; '.join(notes)})" if notes else ""
     recorded = (f"{_hms(wall)} over {len(sessions)} recorded session(s){running}, {procs} processes" if sessions
                 else "no session recorded (one is under way, or ran with an older runner)")
-    return (f"Wall time on this machine ({cores} cores, {cpu or 'unknown processor'}): {recorded}; the finished "
+    return (f"Wall time {where}: {recorded}; the finished "
             f"trials ran from "
             f"{first:%Y-%m-%d %H:%M} to {last:%H:%M} UTC ({_hms((last - first).total_seconds())} wall clock, "
             f"gaps between sessions included) and took {_hms(sum(r.wall_time_s for r in recs))} of trial "
