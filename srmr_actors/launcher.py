@@ -482,8 +482,14 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
             raise RunFailed(f"{out} holds part of a trial of another setup; remove it to start that trial over")
         try:
             point = resume_point(out, split_ids(cfg.n_modules, procs))
-        except ValueError:
-            point = None  # cut short before every part checkpointed: start over
+        except ValueError as exc:
+            # cut short before every part checkpointed: start over, unless that would throw away
+            # more than the first checkpoints' worth of episodes (a damaged or half-copied trial)
+            learned = len(read_csv_rows(out / "metrics.csv")) if (out / "metrics.csv").exists() else 0
+            if learned > 2 * opts.checkpoint_every:
+                raise RunFailed(f"{exc}, but metrics.csv holds {learned} episodes: not starting over "
+                                "over them; restore its checkpoints, or remove it to start that trial over") from None
+            point = None
     if point is None:
         if out.exists():
             shutil.rmtree(out)

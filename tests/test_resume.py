@@ -151,3 +151,22 @@ def test_actor_trial_cut_short_goes_on_from_its_checkpoint(tmp_path):
     assert result.world["resumed_s"] == pytest.approx(earlier, rel=1e-6)
     after = read_csv_rows(out / "metrics.csv")
     assert [r["reward"] for r in after[:resumed_at]] == [r["reward"] for r in before[:resumed_at]]
+
+
+def test_an_actor_trial_with_many_episodes_but_no_usable_checkpoint_is_refused_not_restarted(tmp_path):
+    """Starting over would delete its episodes (a half-copied or damaged trial): say so, touch nothing."""
+    from srmr_actors.config import RunConfig
+    from srmr_actors.files import write_csv, write_json
+    from srmr_actors.launcher import RunFailed, learn_over_zenoh
+
+    cfg = RunConfig(shape="3x2", episodes=300, steps=6, learner="agree-all", agreement="metropolis", rounds=2,
+                    alpha=0.05, seed=3)
+    out = tmp_path / "trial-000-run"
+    write_json(out / "trial.json", {"config": cfg.to_dict(), "delay": "0", "loss": 0.0, "procs": 2})
+    write_csv(out / "metrics.csv", {"episode": list(range(1, 101)), "reward": [1.0] * 100, "wall_s": [0.1] * 100})
+    (out / "checkpoints").mkdir()
+    (out / "checkpoints" / "world-00000100.json").write_text("{}")  # its modules' checkpoints are missing
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    with pytest.raises(RunFailed, match="metrics.csv holds 100 episodes: not starting over"):
+        learn_over_zenoh(cfg, out)
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
