@@ -52,21 +52,12 @@ async def main(endpoint: str, run: str, attack: str, steps: int, seconds: float)
         stats = bus.subscribe(keys.stats(run, 0))
         rewards = bus.subscribe(keys.reward(run, 0))
         captured = None
-        if attack == "replay-agree":
-            agree = bus.subscribe(keys.agree(run, 0))
+        if attack in ("replay-ready", "replay-agree"):
+            heard = stats if attack == "replay-ready" else bus.subscribe(keys.agree(run, 0))
             try:
-                captured = (await agree.get(seconds)).payload
-            except TimeoutError:
-                print(f"missed {attack}", flush=True)
-                return
-            bus.put_raw(*forged(run, attack, 0, steps, captured))
-            await asyncio.sleep(0.5)
-            print(f"sent {attack}", flush=True)
-            return
-        if attack == "replay-ready":
-            try:
-                captured = (await stats.get(seconds)).payload
-                await rewards.get(seconds)  # episode 0 has been played: the world waits at its barrier
+                captured = (await heard.get(seconds)).payload
+                if attack == "replay-ready":
+                    await rewards.get(seconds)  # episode 0 has been played: the world waits at its barrier
             except TimeoutError:
                 print(f"missed {attack}", flush=True)
                 return
