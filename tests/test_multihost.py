@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -84,20 +85,31 @@ class SplitRun:
             self.start("r", ["router", "--endpoint", f"tcp/{addresses['r']}:{PORT}", "--run-id", self.run_id,
                              *(["--tls", str(self.certs)] if tls else [])])
         deadlines = ["--startup-timeout", str(startup)]
+        self.recorder = None
+        if recorder and router:  # a client of the router: subscribed before the world says a word
+            self.recorder = self._start_recorder()
         self.world = self.start("w", ["world", *_config_flags(CFG), *self.net, "--endpoint", self.world_endpoint,
                                       "--procs", "2", *deadlines, "--turn-deadline", "30", "--barrier-deadline",
                                       "60", "--out", str(tmp / "w")])
-        self.recorder = None
         if recorder:
             bootstrap = f"tcp/{addresses['c']}:{PORT}"
-            self.recorder = self.start("c", ["record", *self.net, "--endpoint", self.world_endpoint,
-                                             *([] if router else ["--listen", bootstrap]),
-                                             "--trace", str(tmp / "trace.mcap")])
+        if recorder and not router:  # the modules bootstrap through it, so it sees them from the first
+            self.recorder = self._start_recorder(["--listen", bootstrap])
         self.modules = [
             self.start(h, ["modules", "--ids", ids, *_config_flags(CFG), *self.net, "--endpoint",
                            bootstrap, *([] if router else ["--listen", f"tcp/{addresses[h]}:0"]),
                            *deadlines, "--round-deadline", "30", "--out", str(tmp / h)])
             for h, ids in zip(("a", "b"), BLOCKS)]
+
+    def _start_recorder(self, extra: tuple[str, ...] | list[str] = ()) -> subprocess.Popen:
+        proc = self.start("c", ["record", *self.net, "--endpoint", self.world_endpoint, *extra,
+                                "--trace", str(self.tmp / "trace.mcap")])
+        if self.router:
+            log, deadline = self.log_of[proc.pid], time.monotonic() + 60
+            while "recording run" not in log.read_text() and time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.1)
+            assert "recording run" in log.read_text(), f"the recorder did not start\n{self.logs()}"
+        return proc
 
     def start(self, host: str, args: list[str], script: str = "-m tools.cli") -> subprocess.Popen:
         log = self.tmp / f"{host}-{args[0]}-{len(self.lab.procs)}.log"

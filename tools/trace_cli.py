@@ -58,7 +58,8 @@ def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = N
                 "options": json.dumps(saved.get("options", {}), sort_keys=True)}
     try:
         asyncio.run(record_run(trace, run, endpoint, listen=listen, config=meta, duration=duration,
-                               until_world_stops=until_world_stops, network=network))
+                               until_world_stops=until_world_stops, network=network,
+                               on_ready=lambda: print(f"recording run {run} into {trace}", flush=True)))
     except KeyboardInterrupt:
         pass  # the recording was cancelled and the file closed on the way out
     print(summary_line(trace))
