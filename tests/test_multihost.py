@@ -93,7 +93,7 @@ class SplitRun:
                                       "60", "--out", str(tmp / "w")])
         if recorder:
             bootstrap = f"tcp/{addresses['c']}:{PORT}"
-        if recorder and not router:  # the modules bootstrap through it, so it sees them from the first
+        if recorder and not router:  # subscribed and listening before the modules bootstrap through it
             self.recorder = self._start_recorder(["--listen", bootstrap])
         self.modules = [
             self.start(h, ["modules", "--ids", ids, *_config_flags(CFG), *self.net, "--endpoint",
@@ -104,11 +104,10 @@ class SplitRun:
     def _start_recorder(self, extra: tuple[str, ...] | list[str] = ()) -> subprocess.Popen:
         proc = self.start("c", ["record", *self.net, "--endpoint", self.world_endpoint, *extra,
                                 "--trace", str(self.tmp / "trace.mcap")])
-        if self.router:
-            log, deadline = self.log_of[proc.pid], time.monotonic() + 60
-            while "recording run" not in log.read_text() and time.monotonic() < deadline and proc.poll() is None:
-                time.sleep(0.1)
-            assert "recording run" in log.read_text(), f"the recorder did not start\n{self.logs()}"
+        log, deadline = self.log_of[proc.pid], time.monotonic() + 60
+        while "recording run" not in log.read_text() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.1)
+        assert "recording run" in log.read_text(), f"the recorder did not start\n{self.logs()}"
         return proc
 
     def start(self, host: str, args: list[str], script: str = "-m tools.cli") -> subprocess.Popen:
