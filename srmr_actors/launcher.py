@@ -497,9 +497,18 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
         write_json(out / "trial.json", setup)
     else:
         earlier = column_sum(read_csv_rows(out / "metrics.csv", point.episode), "wall_s")
-        if progress:
-            progress(point.episode)
-    result = run_actors(cfg, opts, out, on_end=(lambda ep, r: progress(1)) if progress else None, resume=point)
+    counted = 0
+
+    def count_to(episodes: int) -> None:
+        # by the episode number, not one per message: the watcher may subscribe after the first ends
+        nonlocal counted
+        if progress and episodes > counted:
+            progress(episodes - counted)
+            counted = episodes
+
+    count_to(point.episode if point else 0)
+    result = run_actors(cfg, opts, out, on_end=(lambda ep, r: count_to(ep + 1)) if progress else None, resume=point)
     if result.failure:
         raise RunFailed(f"actor run in {out}: {result.failure}")
+    count_to(len(result.rewards))
     return replace(result, world={**result.world, "resumed_s": earlier}) if point else result

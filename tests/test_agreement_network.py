@@ -82,10 +82,10 @@ def test_async_theta_mixing_over_zenoh_pulls_the_policies_together(tmp_path):
     cfg = RunConfig(shape="4x3", episodes=6, steps=12, learner="agree-all", agreement="push-sum", mode="async",
                     rounds=4, seed=3, alpha=0.05)
     spread = {}
-    for m in (0, 3):
+    for m in (0, 8):
         o = ActorOptions(run=f"a{uuid.uuid4().hex[:10]}", endpoint=f"tcp/127.0.0.1:{free_port()}", procs=2,
                          delay="uniform:0ms:1ms", loss=0.1)
         result = run_actors(cfg.replace(theta_rounds=m), o, tmp_path / f"m{m}")
         assert result.stop_reason == "finished" and len(result.rewards) == 6
         spread[m] = float(np.abs(result.theta - result.theta.mean(axis=0)).mean())
-    assert 0 < spread[3] < 0.8 * spread[0]  # measured 0.4-0.6 of it: async rounds use what has arrived
+    assert 0 < spread[8] < 0.8 * spread[0]  # measured 0.17-0.49 of it in 10 runs on a busy machine (0.3-0.79 at 3 rounds, once 0.88 in CI): async rounds use what has arrived
