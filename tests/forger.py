@@ -4,8 +4,9 @@ Usage: python forger.py ENDPOINT RUN ATTACK STEPS SECONDS
 ATTACK is one of:
   future-obs    an obs to module 0 from the world's sender id with ep = 2**62
   huge-reward   a reward to module 0 for the current episode with r = 1e300
-  replay-ready  module 0's own seq-0 "ready" stats, republished in episode 0's end-of-episode barrier
-                (as soon as module 0's reward for episode 0 is out)
+  replay-ready  module 0's seq-0 "ready" stats again, in the end-of-episode barrier of the first
+                episode whose reward to module 0 the forger hears (so a forger that joins late
+                still sends a replay, not a message of a finished episode)
   replay-agree  module 0's first agreement value, republished as soon as it is heard (its own process
                 knows those bytes as its own: the copy must still be refused as a replay)
   stop          a world/ctl stop with the world's sender id
@@ -25,7 +26,8 @@ from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.codec import WORLD, Header, Reject, decode, encode
 from srmr_actors.transport.config import zenoh_config
-from srmr_actors.transport.messages import CTL
+from srmr_actors.protocol import READY_BODY
+from srmr_actors.transport.messages import CTL, REWARD
 
 
 def forged(run: str, attack: str, ep: int, steps: int, captured: bytes | None) -> tuple[str, bytes]:
@@ -36,8 +38,10 @@ def forged(run: str, attack: str, ep: int, steps: int, captured: bytes | None) -
         body = {"r": 1e300, "nbrs": np.array([1], np.int32), "degs": np.array([2], np.int32), "n": 2,
                 "pos": np.array([0, 0], np.int32), "npos": np.array([1, 0], np.int32)}
         return keys.reward(run, 0), encode(Header(run, ep, steps, WORLD, ep, now), body)
-    if attack in ("replay-ready", "replay-agree"):
-        return (keys.stats(run, 0) if attack == "replay-ready" else keys.agree(run, 0)), captured
+    if attack == "replay-ready":  # the header and body of module 0's first message, for this episode
+        return keys.stats(run, 0), encode(Header(run, ep, 0, 0, 0, now), READY_BODY)
+    if attack == "replay-agree":
+        return keys.agree(run, 0), captured
     if attack == "stop":  # for the next episode, with a seq the world has not used yet: it lands whenever it comes
         return keys.world_ctl(run), encode(Header(run, ep + 1, 0, WORLD, 2 * ep + 3, now),
                                            {"cmd": "stop", "reason": "x"})
@@ -49,19 +53,19 @@ def forged(run: str, attack: str, ep: int, steps: int, captured: bytes | None) -
 async def main(endpoint: str, run: str, attack: str, steps: int, seconds: float) -> None:
     async with Bus(zenoh_config(connect=[endpoint])) as bus:
         ctl = bus.subscribe(keys.world_ctl(run))
-        stats = bus.subscribe(keys.stats(run, 0))
         rewards = bus.subscribe(keys.reward(run, 0))
         captured = None
         if attack in ("replay-ready", "replay-agree"):
-            heard = stats if attack == "replay-ready" else bus.subscribe(keys.agree(run, 0))
             try:
-                captured = (await heard.get(seconds)).payload
-                if attack == "replay-ready":
-                    await rewards.get(seconds)  # episode 0 has been played: the world waits at its barrier
+                if attack == "replay-ready":  # an episode has been played: the world waits at its barrier
+                    ep = decode((await rewards.get(seconds)).payload, REWARD, run=run, senders={WORLD},
+                                limits={"n_modules": 1 << 16}).ep  # any run size will do here
+                else:
+                    ep, captured = 0, (await bus.subscribe(keys.agree(run, 0)).get(seconds)).payload
             except TimeoutError:
                 print(f"missed {attack}", flush=True)
                 return
-            bus.put_raw(*forged(run, attack, 0, steps, captured))
+            bus.put_raw(*forged(run, attack, ep, steps, captured))
             await asyncio.sleep(0.5)
             print(f"sent {attack}", flush=True)
             return
