@@ -3,12 +3,16 @@
 Usage: python forger.py ENDPOINT RUN ATTACK STEPS SECONDS
 ATTACK is one of:
   future-obs    an obs to module 0 from the world's sender id with ep = 2**62
-  huge-reward   a reward to module 0 for the current episode with r = 1e300
+  huge-reward   a reward to module 0 with r = 1e300, for the episode after the one starting (module 0
+                takes rewards for its episode and the next: the copy is judged on its value however
+                late a loaded machine runs the forger)
   replay-ready  module 0's seq-0 "ready" stats again, in the end-of-episode barrier of the first
                 episode whose reward to module 0 the forger hears (so a forger that joins late
                 still sends a replay, not a message of a finished episode)
-  replay-agree  module 0's first agreement value, republished as soon as it is heard (its own process
-                knows those bytes as its own: the copy must still be refused as a replay)
+  replay-agree  module 0's newest agreement value, republished as soon as it is heard, for three
+                values in turn (its own process knows those bytes as its own: each copy must still
+                be refused as a replay; three, so that one lands while its episode is current
+                however late a loaded machine runs the forger)
   stop          a world/ctl stop with the world's sender id
   act           an action for module 0 that it did not choose
 Prints "sent ATTACK" once the message is out at that moment, or, if the forger never hears the run
@@ -37,7 +41,7 @@ def forged(run: str, attack: str, ep: int, steps: int, captured: bytes | None) -
     if attack == "huge-reward":
         body = {"r": 1e300, "nbrs": np.array([1], np.int32), "degs": np.array([2], np.int32), "n": 2,
                 "pos": np.array([0, 0], np.int32), "npos": np.array([1, 0], np.int32)}
-        return keys.reward(run, 0), encode(Header(run, ep, steps, WORLD, ep, now), body)
+        return keys.reward(run, 0), encode(Header(run, ep + 1, steps, WORLD, ep + 1, now), body)
     if attack == "replay-ready":  # the header and body of module 0's first message, for this episode
         return keys.stats(run, 0), encode(Header(run, ep, 0, 0, 0, now), READY_BODY)
     if attack == "replay-agree":
@@ -60,12 +64,18 @@ async def main(endpoint: str, run: str, attack: str, steps: int, seconds: float)
                 if attack == "replay-ready":  # an episode has been played: the world waits at its barrier
                     ep = decode((await rewards.get(seconds)).payload, REWARD, run=run, senders={WORLD},
                                 limits={"n_modules": 1 << 16}).ep  # any run size will do here
+                    bus.put_raw(*forged(run, attack, ep, steps, captured))
                 else:
-                    ep, captured = 0, (await bus.subscribe(keys.agree(run, 0)).get(seconds)).payload
+                    values = bus.subscribe(keys.agree(run, 0))
+                    for _ in range(3):
+                        captured = (await values.get(seconds)).payload
+                        while len(values):  # the newest, not a backlog
+                            captured = (await values.get(seconds)).payload
+                        bus.put_raw(*forged(run, attack, 0, steps, captured))
+                        await asyncio.sleep(0.05)
             except TimeoutError:
                 print(f"missed {attack}", flush=True)
                 return
-            bus.put_raw(*forged(run, attack, ep, steps, captured))
             await asyncio.sleep(0.5)
             print(f"sent {attack}", flush=True)
             return

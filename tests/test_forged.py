@@ -15,7 +15,7 @@ from srmr_actors.options import ActorOptions
 
 pytestmark = pytest.mark.timeout(300)
 HERE = Path(__file__).parent
-CFG = RunConfig(shape="3x2", episodes=6, steps=12, learner="agree-all", agreement="metropolis", rounds=3, seed=11,
+CFG = RunConfig(shape="3x2", episodes=20, steps=12, learner="agree-all", agreement="metropolis", rounds=3, seed=11,
                 alpha=0.05)
 
 
@@ -48,7 +48,8 @@ def test_a_forged_message_is_refused_counted_and_changes_nothing(tmp_path, attac
     result, out, err = _attack(tmp_path, attack, secure=False)
     assert out == f"sent {attack}", (out, err)
     assert result.failure == "" and result.stop_reason == "finished"
-    assert result.world[where][kind] >= least, (result.world["rejects"], result.world["module_rejects"])
+    counts = f"world {result.world['rejects']}, modules {result.world['module_rejects']}"
+    assert result.world[where][kind] >= least, counts
     assert np.array_equal(result.theta, train(CFG).theta)
     assert np.abs(result.theta).max() < 1e3
 

@@ -422,7 +422,7 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
     if sessions and sessions[-1].get("running"):
         notes.append("the last is still running")
     running = f" ({'; '.join(notes)})" if notes else ""
-    recorded = (f"{_hms(wall)} over {len(sessions)} recorded session(s){running}, {procs} processes" if sessions
+    recorded = (f"{_hms(wall)} over {len(sessions)} recorded session(s){running}, {procs} process{'' if procs == '1' else 'es'}" if sessions
                 else "no session recorded (one is under way, or ran with an older runner)")
     return (f"Wall time {where}: {recorded}; the finished "
             f"trials ran from "
@@ -518,7 +518,7 @@ def write_report(plan: Plan) -> Report:
     lines = [f"# {plan.experiment.title}", "", plan.experiment.description, "",
              f"Command: `{plan.command()}`", "",
              (f"Finished: {n_done} of {n_all} trials ({complete} of {len(plan.conditions)} conditions complete, "
-             f"{plan.trials_per_condition} trials each, {plan.scale.episodes:,} episodes x {plan.scale.steps} steps). "
+             f"{plan.trials_per_condition} trial{'' if plan.trials_per_condition == 1 else 's'} each, {plan.scale.episodes:,} episodes x {plan.scale.steps} steps). "
              f"{_timing(sessions, records)}"), ""]
     if under_way:
         lines += _under_way_lines(plan, under_way)
