@@ -26,6 +26,7 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
     from tqdm import tqdm
 
     from srmr_actors.experiments import plan_experiment, retest, run_experiment, write_report
+    from srmr_actors.experiments.runner import counted
 
     out = out or f"results/experiments/{name}-{scale}"
     plan = plan_experiment(name, out=out, scale=scale, trials=trials, seed=seed, alpha=alpha)
@@ -60,11 +61,11 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
                 with bar:
                     run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished)
             except KeyboardInterrupt:
-                print(f"{kept[0]} trials are finished and kept in {plan.out}/; the same command resumes",
-                      file=sys.stderr)
+                print(f"{counted(kept[0], 'trial is', 'trials are')} finished and kept in {plan.out}/; "
+                      "the same command resumes", file=sys.stderr)
                 raise
             if not quiet:
-                print(f"ran {len(pending)} trials in {time.perf_counter() - start:.0f} s")
+                print(f"ran {counted(len(pending), 'trial')} in {time.perf_counter() - start:.0f} s")
         write_report(plan)
         if not quiet:
             print(f"report in {plan.out}/report.md")

@@ -395,6 +395,11 @@ def _curve_columns(plan: Plan) -> dict[str, list]:
     return cols
 
 
+def counted(n: int, noun: str, plural: str = "") -> str:
+    """``1 trial``, ``2 trials``: a count with its noun in the right number."""
+    return f"{n} {noun if n == 1 else plural or noun + 's'}"
+
+
 def _hms(seconds: float) -> str:
     m, s = divmod(round(seconds), 60)
     h, m = divmod(m, 60)
@@ -422,7 +427,8 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
     if sessions and sessions[-1].get("running"):
         notes.append("the last is still running")
     running = f" ({'; '.join(notes)})" if notes else ""
-    recorded = (f"{_hms(wall)} over {len(sessions)} recorded session(s){running}, {procs} process{'' if procs == '1' else 'es'}" if sessions
+    workers = f"{procs} process{'' if procs == '1' else 'es'}"  # "1", or the counts of several sessions: "1, 2"
+    recorded = (f"{_hms(wall)} over {len(sessions)} recorded session(s){running}, {workers}" if sessions
                 else "no session recorded (one is under way, or ran with an older runner)")
     return (f"Wall time {where}: {recorded}; the finished "
             f"trials ran from "
@@ -518,7 +524,7 @@ def write_report(plan: Plan) -> Report:
     lines = [f"# {plan.experiment.title}", "", plan.experiment.description, "",
              f"Command: `{plan.command()}`", "",
              (f"Finished: {n_done} of {n_all} trials ({complete} of {len(plan.conditions)} conditions complete, "
-             f"{plan.trials_per_condition} trial{'' if plan.trials_per_condition == 1 else 's'} each, {plan.scale.episodes:,} episodes x {plan.scale.steps} steps). "
+             f"{counted(plan.trials_per_condition, 'trial')} each, {plan.scale.episodes:,} episodes x {plan.scale.steps} steps). "
              f"{_timing(sessions, records)}"), ""]
     if under_way:
         lines += _under_way_lines(plan, under_way)
