@@ -76,6 +76,13 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     return path
 
 
+def drop_partial_writes(directory: str | Path, pid: int) -> None:
+    """Remove what write_atomic in process ``pid`` left when that process was killed mid-write
+    (SIGKILL runs no cleanup): the files it was replacing are whole, the .tmp beside them is junk."""
+    for tmp in Path(directory).rglob(f".*.{pid}.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
 def write_json(path: str | Path, obj: object) -> Path:
     return write_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 

@@ -282,6 +282,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     Whatever ends the run, the results of every completed episode are written; a part that failed
     is named in ``ActorRun.failure`` (KeyboardInterrupt is re-raised after the results are written).
     """
+    from .files import drop_partial_writes
     from .transport.auth import new_secret
 
     out = Path(out)
@@ -347,6 +348,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
             if p.is_alive():
                 p.kill()
                 p.join(5)
+            if p.exitcode is not None and p.exitcode < 0:
+                drop_partial_writes(out, p.pid)
         if recorder is not None:  # --trace: after everyone else, so it has the world's stop too
             recorder.stop()
     seconds = time.perf_counter() - t0

@@ -194,6 +194,19 @@ def test_a_part_that_dies_fails_the_run_loudly_and_keeps_what_was_done(tmp_path,
     assert not list(out.rglob("*.tmp"))
 
 
+def test_what_a_process_killed_mid_write_left_is_removed_and_nothing_else(tmp_path):
+    """The test above catches a SIGKILL mid-write only now and then; this is the clean-up it needs."""
+    from srmr_actors.files import drop_partial_writes
+
+    (tmp_path / "parts").mkdir()
+    left = tmp_path / "parts" / ".modules-00000.npz.4242.tmp"
+    other = tmp_path / ".world.json.4243.tmp"  # another process's write, maybe still going on
+    for path in (left, other, tmp_path / "parts" / "modules-00000.npz"):
+        path.write_bytes(b"x")
+    drop_partial_writes(tmp_path, 4242)
+    assert not left.exists() and other.exists() and (tmp_path / "parts" / "modules-00000.npz").exists()
+
+
 def test_a_barrier_timeout_fails_the_run_loudly(tmp_path):
     proc, out = _run_until(tmp_path, ["--turn-deadline", "0.3", "--barrier-deadline", "2", "--episodes", "30",
                                       "--checkpoint-every", "1"])
