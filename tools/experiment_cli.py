@@ -26,7 +26,7 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
     from tqdm import tqdm
 
     from srmr_actors.experiments import plan_experiment, retest, run_experiment, write_report
-    from srmr_actors.experiments.runner import counted
+    from srmr_actors.experiments.base import counted
 
     out = out or f"results/experiments/{name}-{scale}"
     plan = plan_experiment(name, out=out, scale=scale, trials=trials, seed=seed, alpha=alpha)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se, mean_se
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se, mean_se
 from .figures import LinePanel, lines_png
 from .summaries import gait_reference, stuck_stats
 
@@ -75,7 +75,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                                                 "trials ending stuck", "test displacement", "learning reward",
                                                 "reference gait (stuck)"), tuple(rows),
                   note=f"Centralized GAPS, pre-screened legal actions, no support signals, {scale.episodes:,} "
-                       f"episodes x {scale.steps} steps, {planned} trials per shape. A trial ends stuck when at "
+                       f"episodes x {scale.steps} steps, {counted(planned, 'trial')} per shape. A trial ends stuck when at "
                        f"least half of its {runs} test runs are stuck. Mean ± s.e. over trials.")
     fig = Figure("aspect-ratio", "Stuck test runs, share of trials ending stuck, and test displacement against "
                  "the initial height (mean ± s.e. over trials; the reference gait under the same rules for comparison)",

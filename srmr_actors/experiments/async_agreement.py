@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se
 from .figures import CurvePanel, curves_png
 from .summaries import curve_runs, gait_reference, stuck_stats
 
@@ -60,7 +60,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                   "delay and loss, beside the in-process synchronous learner",
                   ("condition", "episodes", "reward, last 1,000 episodes", "test displacement", f"stuck / {runs}",
                    "wall min / trial", "episodes / s"),
-                  tuple(rows), note=f"Mean ± s.e. over {planned} planned trials per condition (the same seeds in "
+                  tuple(rows), note=f"Mean ± s.e. over {counted(planned, 'planned trial')} per condition (the same seeds in "
                                     f"every condition); reference gait {gait:.2f}.")
     fig = Figure("async-agreement", "Learning curves, mean ± s.e. over trials",
                  curves_png([CurvePanel("5x3, pre-screened", curves, reference=gait)],

@@ -279,6 +279,11 @@ class Experiment:
     """(conditions, finished records, scale, planned trials per condition) -> report."""
 
 
+def counted(n: int, noun: str, plural: str = "") -> str:
+    """``1 trial``, ``2 trials``: a count with its noun in the right number."""
+    return f"{n} {noun if n == 1 else plural or noun + 's'}"
+
+
 def mean_se(values: Sequence[float]) -> tuple[float, float]:
     """Mean and standard error of the mean (0 for fewer than two values; nan for none)."""
     x = np.asarray(values, dtype=np.float64)

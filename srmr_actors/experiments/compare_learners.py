@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import AGREEING, RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se, mean_se
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se, mean_se
 from .figures import CurvePanel, curves_png
 from .summaries import curve_runs, gait_reference, horizon_columns, stuck_stats
 
@@ -80,7 +80,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                   ("learner", "episodes", "reward, last 1,000 episodes", "of centralized", "test displacement",
                    *head_h, "policy distance between modules (TV)", "|λ2| of W, final lattice",
                    "agreement rounds per episode"),
-                  tuple(rows), note=f"Mean ± s.e. over {planned} planned trials per learner (seeds from the base "
+                  tuple(rows), note=f"Mean ± s.e. over {counted(planned, 'planned trial')} per learner (seeds from the base "
                                     f"seed; n= when fewer finished); reference gait {gait:.2f}. Policy distance: at "
                                     "each test decision, the total-variation distance between two modules' action "
                                     "distributions there, mean over module pairs and decisions (0: one policy). "

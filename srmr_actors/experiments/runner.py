@@ -38,6 +38,7 @@ from ..policy import load_policy, save_policy
 from ..provenance import code_version
 from ..trials import pool_map
 from .base import (
+    counted,
     RECORD_VERSION,
     SCALES,
     TEST_SEED_OFFSET,
@@ -393,11 +394,6 @@ def _curve_columns(plan: Plan) -> dict[str, list]:
             cols["episode"] += r.curve_episode
             cols["reward"] += r.curve_reward
     return cols
-
-
-def counted(n: int, noun: str, plural: str = "") -> str:
-    """``1 trial``, ``2 trials``: a count with its noun in the right number."""
-    return f"{n} {noun if n == 1 else plural or noun + 's'}"
 
 
 def _hms(seconds: float) -> str:

@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Prespec, Records, Report, Scale, Table, fmt_mean_se
+from .base import Condition, Experiment, Figure, Prespec, Records, Report, Scale, Table, counted, fmt_mean_se
 from .figures import CurvePanel, curves_png
 from .summaries import curve_runs, gait_reference, stuck_stats
 
@@ -84,7 +84,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
     table = Table("scaffolding", f"Stuck test runs out of {runs}, test displacement and final learning reward "
                   "(mean ± s.e. over trials)", tuple(head), tuple(rows),
                   note=f"Centralized GAPS, pre-screened legal actions, no support signals, {scale.episodes:,} "
-                       f"episodes x {scale.steps} steps in all (growth stages included), {planned} trials per "
+                       f"episodes x {scale.steps} steps in all (growth stages included), {counted(planned, 'trial')} per "
                        f"condition. Learning reward: mean over the last 1000 episodes (on the final shape).")
     panels = []
     for shape in GROWTH:

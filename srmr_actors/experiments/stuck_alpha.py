@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se
 from .figures import CurvePanel, curves_png
 from .stuck_table import ROWS
 from .summaries import curve_runs, horizon_columns, stuck_stats
@@ -42,7 +42,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
         summary["conditions"][c.key] = stuck_stats(recs)
     table = Table("stuck-alpha", f"Stuck test runs out of {runs} against the learning rate",
                   ("restriction", "shape", "α", *head_h, "learning reward, last 1,000 episodes"), tuple(rows),
-                  note=f"Centralized GAPS, {scale.episodes:,} episodes x {scale.steps} steps, {planned} trials per "
+                  note=f"Centralized GAPS, {scale.episodes:,} episodes x {scale.steps} steps, {counted(planned, 'trial')} per "
                        f"condition; each learned policy tested {runs} times at each horizon T (no retraining). "
                        "Mean ± s.e. over trials.")
     panels = [CurvePanel(f"{shape}, {label}", {f"α = {c.tags['alpha']}": curve_runs(records[c.key])

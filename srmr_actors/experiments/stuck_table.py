@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import RunConfig
-from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se, mean_se
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se, mean_se
 from .figures import CurvePanel, LinePanel, bars_png, curves_png, lines_png
 from .summaries import curve_runs, gait_reference, horizon_columns, short, stuck_stats
 
@@ -100,7 +100,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                    "'freeze' rule (a module lacking support only NOPs)."),
         Table("stuck-table", f"Stuck test runs out of {runs} (mean ± s.e. over trials) and mean displacement",
               tuple(head), tuple(stuck_rows),
-              note=f"Centralized GAPS, {scale.episodes:,} episodes x {scale.steps} steps, {planned} trials per "
+              note=f"Centralized GAPS, {scale.episodes:,} episodes x {scale.steps} steps, {counted(planned, 'trial')} per "
                    f"condition; each learned policy tested {runs} times (sampled as learned, T = {scale.steps}). "
                    "Displacement: the centre of mass' eastward displacement per test run, mean over trials ± s.e."),
         Table("stuck-table-learning", "Learning reward at the end, and the reference gait under the same rules",
@@ -117,7 +117,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                                                  [v["displacement_se"] for v in s])
     counts = sorted({len(records[c.key]) for c in conds})
     n_text = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
-    where = f"centralized GAPS, {scale.episodes:,} episodes, {n_text} of {planned} trials per bar"
+    where = f"centralized GAPS, {scale.episodes:,} episodes, {n_text} of {counted(planned, 'trial')} per bar"
     panels = []
     for n, shape in SHAPES:
         curves = {label: curve_runs(records[by[(key, shape)].key]) for key, label, _ in ROWS}
