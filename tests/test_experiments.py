@@ -236,6 +236,7 @@ def test_downsample_and_stats():
     assert np.isclose(np.average(means, weights=np.diff(np.r_[0, episodes])), 4.5)
     assert mean_se([1.0, 3.0]) == (2.0, 1.0)
     assert fmt_mean_se([1.0, 3.0], 1, planned=10) == "2.0 ± 1.0 (n=2)" and fmt_mean_se([]) == "—"
+    assert fmt_mean_se([13.94], 2) == "13.94"  # one trial has no standard error to show
 
 
 def test_a_new_experiment_is_one_registry_entry(tmp_path, monkeypatch):

@@ -294,11 +294,12 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
 
 
 def fmt_mean_se(values: Sequence[float], digits: int = 1, planned: int | None = None) -> str:
-    """'2.1 ± 0.6', with '(n=7)' when fewer trials than planned have finished, '—' when none has."""
+    """'2.1 ± 0.6', with '(n=7)' when fewer trials than planned have finished, '—' when none has;
+    one trial has no standard error, so it is its value alone."""
     if len(values) == 0:
         return "—"
     m, se = mean_se(values)
-    text = f"{m:.{digits}f} ± {se:.{digits}f}"
+    text = f"{m:.{digits}f} ± {se:.{digits}f}" if len(values) > 1 else f"{m:.{digits}f}"
     if planned is not None and len(values) < planned:
         text += f" (n={len(values)})"
     return text
