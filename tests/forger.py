@@ -6,9 +6,9 @@ ATTACK is one of:
   huge-reward   a reward to module 0 with r = 1e300, for the episode after the one starting (module 0
                 takes rewards for its episode and the next: the copy is judged on its value however
                 late a loaded machine runs the forger)
-  replay-ready  module 0's seq-0 "ready" stats again, in the end-of-episode barrier of the first
-                episode whose reward to module 0 the forger hears (so a forger that joins late
-                still sends a replay, not a message of a finished episode)
+  replay-ready  module 0's seq-0 "ready" stats again, once the forger hears a reward to module 0,
+                naming the episode after that one (the world takes reports for its episode and the
+                next: the copy is judged as a replay however late a loaded machine runs the forger)
   replay-agree  module 0's newest agreement value, republished as soon as it is heard, for three
                 values in turn (its own process knows those bytes as its own: each copy must still
                 be refused as a replay; three, so that one lands while its episode is current
@@ -42,8 +42,8 @@ def forged(run: str, attack: str, ep: int, steps: int, captured: bytes | None) -
         body = {"r": 1e300, "nbrs": np.array([1], np.int32), "degs": np.array([2], np.int32), "n": 2,
                 "pos": np.array([0, 0], np.int32), "npos": np.array([1, 0], np.int32)}
         return keys.reward(run, 0), encode(Header(run, ep + 1, steps, WORLD, ep + 1, now), body)
-    if attack == "replay-ready":  # the header and body of module 0's first message, for this episode
-        return keys.stats(run, 0), encode(Header(run, ep, 0, 0, 0, now), READY_BODY)
+    if attack == "replay-ready":  # the header and body of module 0's first message, for the next episode
+        return keys.stats(run, 0), encode(Header(run, ep + 1, 0, 0, 0, now), READY_BODY)
     if attack == "replay-agree":
         return keys.agree(run, 0), captured
     if attack == "stop":  # for the next episode, with a seq the world has not used yet: it lands whenever it comes
@@ -61,7 +61,7 @@ async def main(endpoint: str, run: str, attack: str, steps: int, seconds: float)
         captured = None
         if attack in ("replay-ready", "replay-agree"):
             try:
-                if attack == "replay-ready":  # an episode has been played: the world waits at its barrier
+                if attack == "replay-ready":  # an episode has been played
                     ep = decode((await rewards.get(seconds)).payload, REWARD, run=run, senders={WORLD},
                                 limits={"n_modules": 1 << 16}).ep  # any run size will do here
                     bus.put_raw(*forged(run, attack, ep, steps, captured))
