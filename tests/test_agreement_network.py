@@ -88,4 +88,6 @@ def test_async_theta_mixing_over_zenoh_pulls_the_policies_together(tmp_path):
         result = run_actors(cfg.replace(theta_rounds=m), o, tmp_path / f"m{m}")
         assert result.stop_reason == "finished" and len(result.rewards) == 6
         spread[m] = float(np.abs(result.theta - result.theta.mean(axis=0)).mean())
-    assert 0 < spread[8] < 0.8 * spread[0]  # measured 0.17-0.49 of it in 10 runs on a busy machine (0.3-0.79 at 3 rounds, once 0.88 in CI): async rounds use what has arrived
+    # measured 0.17-0.49 of it in 10 runs on a busy machine (at 3 rounds 0.3-0.79, once 0.88 in CI):
+    # async rounds use what has arrived
+    assert 0 < spread[8] < 0.8 * spread[0]

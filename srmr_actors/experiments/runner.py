@@ -38,7 +38,6 @@ from ..policy import load_policy, save_policy
 from ..provenance import code_version
 from ..trials import pool_map
 from .base import (
-    counted,
     RECORD_VERSION,
     SCALES,
     TEST_SEED_OFFSET,
@@ -50,6 +49,7 @@ from .base import (
     Scale,
     Trial,
     TrialRecord,
+    counted,
 )
 from .prespecified import prespecified_policy
 from .registry import get_experiment
