@@ -42,8 +42,8 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
             report_only = True
         pending = plan.pending
         if not quiet:
-            print(f"{plan.experiment.name} at scale {plan.scale.name}: {len(plan.conditions)} conditions x "
-                  f"{plan.trials_per_condition} trials, {len(plan.done)} finished, "
+            print(f"{plan.experiment.name} at scale {plan.scale.name}: {counted(len(plan.conditions), 'condition')} x "
+                  f"{counted(plan.trials_per_condition, 'trial')}, {len(plan.done)} finished, "
                   f"{0 if report_only else len(pending)} to run; results in {plan.out}/")
         if pending and not report_only:
             bar = tqdm(total=plan.pending_episodes, unit="ep", unit_scale=True, desc=name, disable=quiet,
