@@ -62,7 +62,7 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
         ax.set_title(panel.title, fontsize=9)
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6.5, loc="upper left")
+        ax.legend(fontsize=6.5, loc="best")
     for ax in axes[:, 0]:
         ax.set_ylabel(ylabel, fontsize=8)
     for ax in list(axes.flat)[len(panels):]:
