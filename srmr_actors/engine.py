@@ -25,7 +25,7 @@ from world.lattice import rule_code, support_code
 from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code
 from .agreement_vector import REWARD, pack, unpack, vector_length
 from .checkpoint import TrainState
-from .config import RunConfig
+from .config import IN_PROCESS_ACTIVATIONS, RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
 from .streams import module_rng, world_rng
 
@@ -82,11 +82,14 @@ class Policy(NamedTuple):
 
 
 class Rules(NamedTuple):
-    """How decisions are screened and moves restricted (codes of ``world.lattice``)."""
+    """How decisions are screened and moves restricted (codes of ``world.lattice``), and the turn model."""
 
     prescreen: bool
     support: int
     rule: int
+    snapshot: bool
+    """Every module of a timestep decides on its start-of-step lattice, then the moves apply in the
+    drawn order, each re-checked on the lattice as it is by then (``protocol.activation.Snapshot``)."""
 
 
 class Learning(NamedTuple):
@@ -132,12 +135,14 @@ class Counters(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Per-decision buffers: the legal mask, the action probabilities, and the turn order's sort."""
+    """Per-decision buffers: the legal mask, the action probabilities, the turn order's sort, and a
+    snapshot timestep's actions (N,)."""
 
     mask: np.ndarray
     probs: np.ndarray
     order: np.ndarray
     order_tmp: np.ndarray
+    actions: np.ndarray
 
 
 def make_board(shape: Shape, steps: int) -> Board:
@@ -277,14 +282,24 @@ def _max_error(est, mean_r) -> float:
     return err
 
 
+@njit(cache=True, inline="always")
+def _move(board, i, a, bits, search) -> None:
+    """Move module i by action a if it is legal: ``bits`` and ``search`` from ``local_legality`` on
+    the lattice as it is now (the robot is searched only for a move that could split it)."""
+    if (bits >> a) & 1 and a != 0 and not (
+            search and K.splits_robot(board.grid, board.ox, board.oy, board.pos, i, board.search)):
+        K.move(board.grid, board.ox, board.oy, board.pos, i, a, board.euler)
+
+
 @njit(cache=True)
 def _play(board, policy, rules, u_world, u_mod, counters, scratch):
     """One episode from the initial shape: T timesteps, every module one turn each, in the drawn order.
-    Each decision adds to N_oa (action taken) and E_oa (the probabilities used)."""
+    Each decision adds to N_oa (action taken) and E_oa (the probabilities used). Sequential turns move
+    a module right after its decision; snapshot turns decide all on the start-of-step lattice first."""
     grid, ox, oy, pos, init, euler = board.grid, board.ox, board.oy, board.pos, board.init, board.euler
     theta, expt = policy.theta, policy.expt
     n_oa, e_oa, visited, rows, n_rows = counters
-    mask, probs, order, order_tmp = scratch
+    mask, probs, order, order_tmp, actions = scratch
     support, rule = rules.support, rules.rule
     n = pos.shape[0]
     groups = theta.shape[0]
@@ -315,9 +330,14 @@ def _play(board, policy, rules, u_world, u_mod, counters, scratch):
             n_oa[g, o, a] += 1.0
             for k in range(N_ACTIONS):
                 e_oa[g, o, k] += probs[k]
-            if (bits >> a) & 1 and a != 0 and not (
-                    search and K.splits_robot(grid, ox, oy, pos, i, board.search)):
-                K.move(grid, ox, oy, pos, i, a, euler)
+            if rules.snapshot:
+                actions[i] = a
+            else:
+                _move(board, i, a, bits, search)
+        if rules.snapshot:
+            for i in order:  # each move re-checked on the lattice the moves before it left
+                bits, search = K.local_legality(grid, ox, oy, pos, i, support, rule, euler)
+                _move(board, i, actions[i], bits, search)
 
 
 @njit(cache=True)
@@ -398,7 +418,7 @@ def run_block(board, policy, rules, learning, draws, out):
     counters = Counters(np.zeros_like(theta), np.zeros_like(theta), np.zeros((groups, n_obs), dtype=np.bool_),
                         np.empty((groups, n_obs), dtype=np.int64), np.zeros(groups, dtype=np.int64))
     scratch = Scratch(np.ones(N_ACTIONS, dtype=np.bool_), np.empty(N_ACTIONS), np.empty(n, dtype=np.int64),
-                      np.empty(n, dtype=np.int64))
+                      np.empty(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
     hat = (np.zeros((n_obs, N_ACTIONS)), np.zeros((n_obs, N_ACTIONS)))
     r = np.empty(n)
     for b in range(draws.alphas.shape[0]):
@@ -411,6 +431,15 @@ def run_block(board, policy, rules, learning, draws, out):
         out.agree_error[b], out.agree_rounds[b] = _learn(learning, policy, counters, r, draws.alphas[b], board, hat,
                                                          draws.first + b)
         _clear(counters)
+
+
+def check_in_process(cfg: RunConfig) -> None:
+    """ValueError unless this engine can run ``cfg`` (synchronous agreement, turns without a clock)."""
+    if cfg.mode != "sync":
+        raise ValueError("the in-process engine runs synchronous agreement only; use srmr run for --mode async")
+    if cfg.activation not in IN_PROCESS_ACTIVATIONS:
+        raise ValueError(f"the in-process engine plays {' and '.join(IN_PROCESS_ACTIVATIONS)} turns; "
+                         f"{cfg.activation} activation runs on wall-clock ticks: use srmr run")
 
 
 def initial_theta(cfg: RunConfig, n: int, theta0: np.ndarray | None) -> np.ndarray:
@@ -449,15 +478,14 @@ def train(
     ``on_checkpoint`` receives the trial's state every ``checkpoint_every`` episodes; ``resume``
     continues from such a state, drawing what the uninterrupted trial would have drawn.
     """
+    check_in_process(cfg)
     alg = algorithm_code(cfg.agreement)
-    if cfg.mode != "sync":
-        raise ValueError("the in-process engine runs synchronous agreement only; use srmr run for --mode async")
     learner = LEARNER_CODES[cfg.learner]
     frozen = np.zeros(cfg.n_obs, np.bool_) if frozen is None else np.asarray(frozen, np.bool_)
     if frozen.shape != (cfg.n_obs,):
         raise ValueError(f"frozen rows mask has shape {frozen.shape}; need ({cfg.n_obs},)")
     stages = cfg.stages
-    rules = Rules(cfg.prescreen, support_code(cfg.support), rule_code(cfg.support_rule))
+    rules = Rules(cfg.prescreen, support_code(cfg.support), rule_code(cfg.support_rule), cfg.activation == "snapshot")
     learning = Learning(learner, alg, cfg.rounds, cfg.agree_eps, cfg.theta_rounds)
     wrng = world_rng(cfg.seed)
     mrngs: list[np.random.Generator] = []
@@ -516,4 +544,4 @@ def train(
     return TrainResult(cfg, theta, rewards, errors, counts, rounds_run, board.pos.copy())
 
 
-__all__ += ["run_block", "mix_theta", "initial_theta", "grow_theta", "EXACT"]
+__all__ += ["run_block", "mix_theta", "initial_theta", "grow_theta", "EXACT", "check_in_process"]

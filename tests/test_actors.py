@@ -42,8 +42,11 @@ def small(**changes):
     dict(agreement="pairwise", prescreen=False),
     dict(theta_rounds=0),
     dict(agreement="pairwise", theta_rounds=3),
+    dict(activation="snapshot"),
+    dict(activation="snapshot", prescreen=False, learner="local"),
 ], ids=["agree-all-metropolis-theta1", "agree-reward-neighbors-theta1", "local", "push-sum-1hop-theta1",
-        "pairwise-noprescreen-theta1", "agree-all-no-theta-mixing", "pairwise-theta3"])
+        "pairwise-noprescreen-theta1", "agree-all-no-theta-mixing", "pairwise-theta3", "snapshot-agree-all",
+        "snapshot-noprescreen-local"])
 def test_actor_run_equals_in_process_learning(tmp_path, opts, changes):
     cfg = small(**changes)
     result = run_actors(cfg, opts, tmp_path)

@@ -111,6 +111,11 @@ def test_async_mode_is_refused_in_process():
         train(RunConfig(mode="async", episodes=1))
 
 
+def test_free_activation_is_refused_in_process():
+    with pytest.raises(ValueError, match="wall-clock"):
+        train(RunConfig(activation="free", episodes=1))
+
+
 @pytest.mark.parametrize("n", [1, 2, 15, 16, 17, 100, 1000])
 def test_turn_order_sort_matches_numpy_stable_argsort(n):
     from srmr_actors.engine import _stable_argsort

@@ -77,3 +77,15 @@ def test_actor_protocol_with_theta_mixing_equals_engine(learner, alg, theta_roun
     engine = train(cfg).theta
     np.testing.assert_array_equal(protocol_run(cfg), engine)
     assert not np.array_equal(engine, train(cfg.replace(theta_rounds=0)).theta)
+
+
+@pytest.mark.parametrize("changes", [dict(), dict(prescreen=False), dict(learner="local", support="1hop")],
+                         ids=["agree-all", "no-prescreen", "local-1hop"])
+def test_snapshot_turns_of_the_protocol_equal_the_engines(changes):
+    """Every module decides on the start-of-step lattice, the moves apply in the drawn order, each
+    re-checked: the engine's snapshot turns are the world service's, bit for bit."""
+    cfg = RunConfig(shape="4x3", episodes=12, steps=15, learner="agree-all", agreement="metropolis", rounds=4, seed=9,
+                    alpha=0.05, activation="snapshot").replace(**changes)
+    engine = train(cfg).theta
+    np.testing.assert_array_equal(protocol_run(cfg), engine)
+    assert not np.array_equal(engine, train(cfg.replace(activation="sequential")).theta)

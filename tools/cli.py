@@ -7,6 +7,7 @@ import importlib
 import signal
 import sys
 
+from srmr_actors.config import IN_PROCESS_ACTIVATIONS
 from srmr_actors.options import ActorOptions
 
 from .config_file import add_out_flags, apply_config_file
@@ -134,9 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("learn", help="learn in the in-process engine and write a results directory")
-    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "agree_eps", "alpha",
-                  "alpha_schedule",
-                  "alpha_tau", "prescreen", "support", "support_rule", "growth", "seed"))
+    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "agree_eps",
+                  "activation", "alpha", "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "growth",
+                  "seed"), choices={"activation": IN_PROCESS_ACTIVATIONS})
     p.add_argument("--trials", type=int, default=1, help="independent trials, seeds seed..seed+N-1 (default: 1)")
     p.add_argument("--procs", type=int, default=None, help="processes for the trials (default: one per core)")
     p.add_argument("--init-policy", metavar="NPZ", help="start from this policy's theta")

@@ -44,7 +44,9 @@ _FLAGS: dict[str, dict] = {
     "staleness": dict(type=int, metavar="S", help="async agreement: rounds a neighbour value may lag"),
     "agree_time": dict(type=float, metavar="S", help="agreement time budget in seconds (0: none)"),
     "agree_eps": dict(type=float, metavar="EPS", help="stop agreeing when a round changes the estimate less (0: never)"),
-    "activation": dict(choices=ACTIVATIONS, help="turn model of the actor engine"),
+    "activation": dict(choices=ACTIVATIONS, help="turn model: sequential (each module sees the lattice the modules "
+                       "before it left), snapshot (all see the start-of-step lattice), free (the actor engine only: "
+                       "answers applied on wall-clock ticks)"),
     "alpha": dict(type=float, help="GAPS learning rate"),
     "alpha_schedule": dict(choices=ALPHA_SCHEDULES, help="learning-rate schedule"),
     "alpha_tau": dict(type=float, help="episodes scale of the inv schedule"),
@@ -57,10 +59,14 @@ _FLAGS: dict[str, dict] = {
 RUN_FLAGS = tuple(_FLAGS)
 
 
-def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAGS, **defaults: object) -> None:
-    """Add the named config flags; defaults come from RunConfig unless a command overrides them."""
+def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAGS, *,
+              choices: dict[str, tuple[str, ...]] | None = None, **defaults: object) -> None:
+    """Add the named config flags; defaults come from RunConfig, and choices from the config's rules,
+    unless a command narrows them (an engine that plays fewer turn models)."""
     for name in names:
         spec = dict(_FLAGS[name])
+        if choices and name in choices:
+            spec["choices"] = choices[name]
         default = defaults.get(name, _FIELD_DOCS[name].default)
         if default is not None:  # None: the help says what the default depends on
             spec["help"] = f"{spec['help']} (default: {default if not isinstance(default, str) or default else '-'})"

@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 from srmr_actors.checkpoint import CHECKPOINT, TrainState, load_state, save_state
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import TrainResult, train
+from srmr_actors.engine import TrainResult, check_in_process, train
 from srmr_actors.evaluate import evaluate_gait
 from srmr_actors.files import check_writable, holding
 from srmr_actors.policy import load_policy, save_policy
@@ -73,6 +73,8 @@ def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int
         raise ValueError(f"checkpoint-every {checkpoint_every}: need a whole number of episodes >= 1")
     if resume and not Path(out, CHECKPOINT).is_file():
         raise ValueError(f"{Path(out, CHECKPOINT)}: no checkpoint to resume from")  # before holding makes out
+    if cfg is not None:
+        check_in_process(cfg)  # a config file may name what this engine does not play: refused before out exists
     with holding(out):
         return _learn(cfg, Path(out), trials=trials, procs=procs, init_policy=init_policy, freeze_init=freeze_init,
                       quiet=quiet, force=force, resume=resume, checkpoint_every=checkpoint_every)
