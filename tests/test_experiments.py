@@ -325,7 +325,11 @@ def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_pat
 @pytest.mark.timeout(400)
 def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_in_process(tmp_path):
     plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
-    assert [c.key for c in plan.conditions] == ["in-process", "zenoh", "zenoh-delay", "zenoh-loss"]
+    assert [c.key for c in plan.conditions] == ["in-process", "in-process-snapshot", "zenoh", "zenoh-delay",
+                                                "zenoh-loss"]
+    by = {c.key: c.config for c in plan.conditions}
+    assert by["in-process-snapshot"] == by["in-process"].replace(activation="snapshot")
+    assert by["in-process-snapshot"] == by["zenoh"].replace(agreement="metropolis", mode="sync")
     ran = run_experiment(plan, procs=1)
     assert sorted(r.condition for r in ran) == sorted(c.key for c in plan.conditions)
     assert len({r.seed for r in ran}) == 1  # the same seed in every condition
@@ -345,7 +349,7 @@ def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_
     assert plan_experiment("async-agreement", out=tmp_path, scale="tiny").pending == []  # resumes: all done
     write_report(plan)
     md = (tmp_path / "report.md").read_text()
-    assert "Finished: 4 of 4 trials" in md and "10 % loss" in md and "wall min / trial" in md
+    assert "Finished: 5 of 5 trials" in md and "10 % loss" in md and "wall min / trial" in md
 
 
 def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
@@ -365,7 +369,7 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
                     f"| 0 min 12 s | 2.0 |"]  # only the trial whose run directory is there
     assert report.figures[-1].name == "async-agreement-under-way"
     assert (tmp_path / "async-agreement-under-way.png").read_bytes()[:4] == b"\x89PNG"
-    assert "Finished: 0 of 4 trials" in md
+    assert "Finished: 0 of 5 trials" in md
 
 
 def test_the_wall_time_line_names_the_machines_its_sessions_ran_on_and_never_guesses_one():

@@ -4,8 +4,9 @@ agree-all with theta mixing (the project's best fully distributed learner: K = 1
 and experience, then M = 1 round on theta) on 5x3 (pre-screened) learning over Zenoh with snapshot
 activation and asynchronous robust push-sum agreement (2 module processes), under no shim, an
 exponential delay of 1 ms mean on every agreement message, and 10 % loss of them, beside the
-in-process synchronous learner (the same learner with metropolis agreement and sequential turns)
-with the same seeds. Every condition learns the scale's episodes (100,000 at full scale). Mean ±
+in-process synchronous learner (the same learner with metropolis agreement) with the same seeds,
+on sequential turns and on the Zenoh runs' snapshot turns: the latter differs from the runs over
+Zenoh only in their asynchrony and their network, the former also in the turn model. Every condition learns the scale's episodes (100,000 at full scale). Mean ±
 s.e. over the trials; each trial's wall time (over every sitting, for a trial resumed from its
 checkpoint) is in its record.
 """
@@ -33,8 +34,10 @@ SHIMS: tuple[tuple[str, str, str, float], ...] = (
 
 def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
     cfg = base.replace(shape="5x3", prescreen=True, support="off", learner="agree-all", rounds=10, theta_rounds=1)
-    conds = [Condition("in-process", "in process, sync metropolis, sequential",
-                       cfg.replace(agreement="metropolis", mode="sync"))]
+    in_process = cfg.replace(agreement="metropolis", mode="sync")
+    conds = [Condition("in-process", "in process, sync metropolis, sequential", in_process),
+             Condition("in-process-snapshot", "in process, sync metropolis, snapshot",
+                       in_process.replace(activation="snapshot"))]
     zenoh = cfg.replace(agreement="push-sum", mode="async", activation="snapshot")
     for key, label, delay, loss in SHIMS:
         conds.append(Condition(key, f"Zenoh, async push-sum, snapshot, {label}", zenoh,
