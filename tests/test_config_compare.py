@@ -106,18 +106,26 @@ def test_compare_overlays_trials_with_their_standard_error_and_prints_a_table(tm
     per_trial = [np.mean([float(r["reward"]) for r in csv.DictReader(f.open())][-20:])
                  for f in sorted(trials.glob("trials/trial-*/metrics.csv"))]
     row = rows[str(trials)]
-    assert row[1:5] == ["centralized", "3x2", "3", "60"]
-    assert float(row[6]) == pytest.approx(np.mean(per_trial), abs=1e-3)
-    assert float(row[8]) == pytest.approx(np.std(per_trial, ddof=1) / np.sqrt(3), abs=1e-3)
-    assert rows[str(single)][1:5] == ["local", "3x2", "1", "40"]
+    assert row[1:6] == ["centralized", "3x2", "sequential", "3", "60"]
+    assert float(row[7]) == pytest.approx(np.mean(per_trial), abs=1e-3)
+    assert float(row[9]) == pytest.approx(np.std(per_trial, ddof=1) / np.sqrt(3), abs=1e-3)
+    assert rows[str(single)][1:6] == ["local", "3x2", "sequential", "1", "40"]
+    actor_trial = tmp_path / "experiment-run"  # an experiment's run over Zenoh: its config is in trial.json
+    actor_trial.mkdir()
+    (actor_trial / "metrics.csv").write_text((single / "metrics.csv").read_text())
+    config = json.loads((single / "config.json").read_text())["config"]
+    (actor_trial / "trial.json").write_text(json.dumps({"config": {**config, "activation": "snapshot"}}))
+    p = srmr("compare", single, actor_trial, "--out", png)
+    rows = {line.split()[0]: line.split() for line in p.stdout.splitlines() if line.startswith(str(tmp_path))}
+    assert p.returncode == 0 and rows[str(actor_trial)][1:6] == ["local", "3x2", "snapshot", "1", "40"], p.stdout
     p = srmr("compare", trials, tmp_path / "nothing", "--out", png)
     assert p.returncode == 2 and "holds no metrics.csv" in p.stderr
     p = srmr("compare", trials, single, "--out", png, "--first", "30", "--last", "10")  # the same first episodes
     assert p.returncode == 0, p.stderr
     rows = {line.split()[0]: line.split() for line in p.stdout.splitlines() if line.startswith(str(tmp_path))}
     first = np.mean([float(r["reward"]) for r in csv.DictReader((single / "metrics.csv").open())][20:30])
-    assert rows[str(single)][4] == "30" and rows[str(trials)][4] == "30"
-    assert float(rows[str(single)][6]) == pytest.approx(first, abs=1e-3)
+    assert rows[str(single)][5] == "30" and rows[str(trials)][5] == "30"
+    assert float(rows[str(single)][7]) == pytest.approx(first, abs=1e-3)
     p = srmr("compare", trials, "--out", png, "--first", "0")
     assert p.returncode == 2 and "--first 0" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 

@@ -29,7 +29,7 @@ class Curves:
     rewards: np.ndarray
     """(trials, episodes) global reward, cells."""
     config: dict
-    """The directory's run config ({} when config.json is missing)."""
+    """The directory's run config ({} when neither config.json nor trial.json is there)."""
 
 
 def _rewards(metrics: Path) -> np.ndarray:
@@ -49,8 +49,9 @@ def read_curves(path: str | Path, label: str | None = None) -> Curves:
         raise ValueError(f"{path} holds no metrics.csv: not a results directory of srmr learn or srmr run")
     runs = [_rewards(f) for f in files]
     shortest = min(len(r) for r in runs)
-    config = path / "config.json"
-    cfg = json.loads(config.read_text()).get("config", {}) if config.is_file() else {}
+    # an experiment's run over Zenoh keeps its config in trial.json (what it resumes from)
+    config = next((f for f in (path / "config.json", path / "trial.json") if f.is_file()), None)
+    cfg = json.loads(config.read_text()).get("config", {}) if config else {}
     return Curves(label or str(path), np.array([r[:shortest] for r in runs]), cfg)
 
 
@@ -78,14 +79,15 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
         raise ValueError(f"results directories given twice: {sorted({x for x in labels if labels.count(x) > 1})}")
     plot_curves(out, {c.label: c.rewards for c in curves}, window=window, title="srmr compare: learning curves")
     width = max(len(x) for x in labels + ["directory"])
-    print(f"{'directory':<{width}}  {'learner':>12}  {'shape':>5}  {'trials':>6}  {'episodes':>8}  "
+    print(f"{'directory':<{width}}  {'learner':>12}  {'shape':>5}  {'turns':>10}  {'trials':>6}  {'episodes':>8}  "
           f"{'seed':>5}  reward over the last {last} episodes (mean ± s.e. over trials)")
     for c in curves:
         mean, se = _tail(c, last)
         shape = c.config.get("shape", "?")
         shape = shape if "\n" not in shape else "ascii"
         spread = f" ± {se:.3f}" if np.isfinite(se) else ""
-        print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  {c.rewards.shape[0]:>6}  "
+        print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  "
+              f"{c.config.get('activation', '?'):>10}  {c.rewards.shape[0]:>6}  "
               f"{c.rewards.shape[1]:>8}  {c.config.get('seed', '?'):>5}  {mean:+.3f}{spread}")
     print(f"plot in {out}")
     return curves
