@@ -12,13 +12,13 @@ from world.observation import n_observations
 
 from .agreement import ALGORITHMS
 
-__all__ = ["RunConfig", "complete_stored", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS", "IN_PROCESS_ACTIVATIONS",
-           "MODES", "ALPHA_SCHEDULES"]
+__all__ = ["RunConfig", "complete_stored", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS",
+           "IN_PROCESS_ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ACTIVATIONS = ("sequential", "snapshot", "free")
 IN_PROCESS_ACTIVATIONS = ACTIVATIONS[:2]
-"""The turn models the in-process engine plays; free turns happen on wall-clock ticks, in the actor engine only."""
+"""The turn models the in-process engine plays (free turns happen on wall-clock ticks: actors only)."""
 MODES = ("sync", "async")
 ALPHA_SCHEDULES = ("const", "inv")
 #: the learners that agree with their lattice neighbours, and may mix theta with them after each update (docs/DESIGN.md §3)
