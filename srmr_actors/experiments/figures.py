@@ -39,12 +39,19 @@ class CurvePanel:
     """Episodes to mark with a thin vertical line (growth stage ends)."""
 
 
+_LEGEND_INSIDE = 5
+"""Legends of at most this many entries go where they cover the least of their panel."""
+
+
 def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "reward (eastward displacement)") -> bytes:
     """Mean curve with a ± standard-error band per label, one panel per entry."""
     plt = _plt()
     cols = min(len(panels), 3)
     rows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), dpi=110, squeeze=False, sharey=True)
+    entries = max(len(p.curves) + (p.reference is not None) for p in panels)
+    below = entries > _LEGEND_INSIDE  # a long legend inside its panel would hide the curves: under it instead
+    height = 3.6 + (0.12 * entries if below else 0.0)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, height * rows), dpi=110, squeeze=False, sharey=True)
     for ax, panel in zip(axes.flat, panels):
         for label, (x, runs) in panel.curves.items():
             runs = np.atleast_2d(np.asarray(runs, dtype=np.float64))
@@ -62,7 +69,10 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
         ax.set_title(panel.title, fontsize=9)
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6.5, loc="best")
+        if below:
+            ax.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.24))
+        else:
+            ax.legend(fontsize=6.5, loc="best")
     for ax in axes[:, 0]:
         ax.set_ylabel(ylabel, fontsize=8)
     for ax in list(axes.flat)[len(panels):]:
