@@ -39,8 +39,9 @@ class CurvePanel:
     """Episodes to mark with a thin vertical line (growth stage ends)."""
 
 
-_LEGEND_INSIDE = 5
-"""Legends of at most this many entries go where they cover the least of their panel."""
+_LEGEND_INSIDE = (5, 50)
+"""Legends of at most this many entries, none longer than this many characters, go where they cover
+the least of their panel; longer ones go under it (inside, they would hide the curves)."""
 
 
 def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "reward (eastward displacement)") -> bytes:
@@ -49,7 +50,8 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
     cols = min(len(panels), 3)
     rows = -(-len(panels) // cols)
     entries = max(len(p.curves) + (p.reference is not None) for p in panels)
-    below = entries > _LEGEND_INSIDE  # a long legend inside its panel would hide the curves: under it instead
+    longest = max((len(label) for p in panels for label in p.curves), default=0)
+    below = entries > _LEGEND_INSIDE[0] or longest > _LEGEND_INSIDE[1]
     height = 3.6 + (0.12 * entries if below else 0.0)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, height * rows), dpi=110, squeeze=False, sharey=True)
     for ax, panel in zip(axes.flat, panels):
