@@ -282,15 +282,6 @@ def _max_error(est, mean_r) -> float:
     return err
 
 
-@njit(cache=True, inline="always")
-def _move(board, i, a, bits, search) -> None:
-    """Move module i by action a if it is legal: ``bits`` and ``search`` from ``local_legality`` on
-    the lattice as it is now (the robot is searched only for a move that could split it)."""
-    if (bits >> a) & 1 and a != 0 and not (
-            search and K.splits_robot(board.grid, board.ox, board.oy, board.pos, i, board.search)):
-        K.move(board.grid, board.ox, board.oy, board.pos, i, a, board.euler)
-
-
 @njit(cache=True)
 def _play(board, policy, rules, u_world, u_mod, counters, scratch):
     """One episode from the initial shape: T timesteps, every module one turn each, in the drawn order.
@@ -332,12 +323,12 @@ def _play(board, policy, rules, u_world, u_mod, counters, scratch):
                 e_oa[g, o, k] += probs[k]
             if rules.snapshot:
                 actions[i] = a
-            else:
-                _move(board, i, a, bits, search)
+            elif (bits >> a) & 1 and a != 0 and not (
+                    search and K.splits_robot(grid, ox, oy, pos, i, board.search)):
+                K.move(grid, ox, oy, pos, i, a, euler)
         if rules.snapshot:
             for i in order:  # each move re-checked on the lattice the moves before it left
-                bits, search = K.local_legality(grid, ox, oy, pos, i, support, rule, euler)
-                _move(board, i, actions[i], bits, search)
+                K.step(grid, ox, oy, pos, i, actions[i], support, rule, board.search, euler)
 
 
 @njit(cache=True)
