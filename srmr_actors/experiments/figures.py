@@ -39,9 +39,10 @@ class CurvePanel:
     """Episodes to mark with a thin vertical line (growth stage ends)."""
 
 
-_LEGEND_INSIDE = (5, 50)
-"""Legends of at most this many entries, none longer than this many characters, go where they cover
-the least of their panel; longer ones go under it (inside, they would hide the curves)."""
+_LEGEND_ENTRIES_INSIDE = 5
+_LEGEND_LABEL_INSIDE = 50
+"""A legend of at most that many entries, none longer than this many characters, goes where it
+covers the least of its panel; a longer one goes under it (inside, it would hide the curves)."""
 
 
 def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "reward (eastward displacement)") -> bytes:
@@ -51,7 +52,7 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
     rows = -(-len(panels) // cols)
     entries = max(len(p.curves) + (p.reference is not None) for p in panels)
     longest = max((len(label) for p in panels for label in p.curves), default=0)
-    below = entries > _LEGEND_INSIDE[0] or longest > _LEGEND_INSIDE[1]
+    below = entries > _LEGEND_ENTRIES_INSIDE or longest > _LEGEND_LABEL_INSIDE
     height = 3.6 + (0.12 * entries if below else 0.0)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, height * rows), dpi=110, squeeze=False, sharey=True)
     for ax, panel in zip(axes.flat, panels):
