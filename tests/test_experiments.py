@@ -30,7 +30,8 @@ from srmr_actors.experiments import (
 )
 from srmr_actors.experiments.base import TEST_SEED_OFFSET, fmt_mean_se, mean_se
 from srmr_actors.experiments.prespecified import gait_visits, prespecified_policy
-from srmr_actors.experiments.runner import downsample
+from srmr_actors.experiments.runner import downsample, run_trial
+from srmr_actors.experiments.summaries import block_cell, block_edges, block_means
 from srmr_actors.experiments.scaffolding import GROWTH, growth_spec
 from srmr_actors.policy import load_policy
 from srmr_actors.provenance import code_version
@@ -239,6 +240,36 @@ def test_downsample_and_stats():
     assert fmt_mean_se([13.94], 2) == "13.94"  # one trial has no standard error to show
 
 
+def test_block_means_weigh_curve_points_by_their_episodes_and_leave_unreached_blocks_out():
+    rewards = np.arange(1.0, 101.0)  # one per episode
+    ends, means = downsample(rewards, 7)  # uneven points: 14 or 15 episodes each
+    edges = [0, ends[2], ends[5], 100]
+    expect = [rewards[a:b].mean() for a, b in zip(edges[:-1], edges[1:])]
+    assert np.allclose(block_means(ends, means, edges), expect)
+    assert np.allclose(block_means(np.arange(1, 101), rewards, edges), expect)
+    short = block_means(np.arange(1, 61), rewards[:60], block_edges(100, 4))  # 60 of 100 episodes so far
+    assert np.allclose(short[:2], [13.0, 38.0]) and np.isnan(short[2:]).all()
+    assert block_edges(100_000)[1:3] == [10_000, 20_000]
+    assert (block_cell([1.0, 2.0]), block_cell([-1.214], signed=True), block_cell([np.nan]), block_cell([])) == (
+        "1.50", "−1.21", "—", "—")
+
+
+def test_async_agreement_puts_each_zenoh_condition_beside_its_synchronous_twin_per_block(tmp_path):
+    """The per-block table shows the conditions with finished trials and each Zenoh one minus the twin."""
+    plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
+    twin = run_trial(next(t for t in plan.trials if t.condition.key == "in-process-snapshot"), tmp_path)
+    zenoh = replace(twin, condition="zenoh", curve_reward=[r - 1.5 + 0.1 * k for k, r in enumerate(twin.curve_reward)])
+    records = {c.key: [] for c in plan.conditions} | {"in-process-snapshot": [twin], "zenoh": [zenoh]}
+    table = next(t for t in plan.experiment.report(plan.conditions, records, plan.scale, 1).tables
+                 if t.name == "async-agreement-blocks")
+    labels = {c.key: c.label for c in plan.conditions}
+    assert table.columns == ("episodes", labels["in-process-snapshot"], labels["zenoh"], f"{labels['zenoh']} − twin")
+    assert len(twin.curve_reward) == len(table.rows) == 10  # tiny: 40 episodes, a curve point per block of 4
+    for k, row in enumerate(table.rows):
+        assert row == (f"{4 * k + 1}–{4 * k + 4}", f"{twin.curve_reward[k]:.2f}", f"{zenoh.curve_reward[k]:.2f}",
+                       f"{0.1 * k - 1.5:+.2f}".replace("-", "−"))
+
+
 def test_a_new_experiment_is_one_registry_entry(tmp_path, monkeypatch):
     def conditions(scale, base):
         return [Condition("toy", "toy", base.replace(shape="2x2"))]
@@ -350,11 +381,12 @@ def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_
     write_report(plan)
     md = (tmp_path / "report.md").read_text()
     assert "Finished: 5 of 5 trials" in md and "10 % loss" in md and "wall min / trial" in md
+    assert "| Zenoh, async push-sum, snapshot, 10 % loss − twin |" in md  # the per-block table, every condition
 
 
 def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
     """A Zenoh trial cut short (its run directory holds metrics so far, no record) is reported as
-    under way, with its episodes, its reward so far and its curve, not as finished."""
+    under way, with its episodes, its reward so far, its mean per block and its curve, not as finished."""
     plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
     run = tmp_path / "zenoh" / "trial-000-run"
     run.mkdir(parents=True)
@@ -364,9 +396,13 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
     report = write_report(plan)
     md = (tmp_path / "report.md").read_text()
     section = md[md.index("## Under way"):].split("\n## ")[0]
-    rows = [line for line in section.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    trials, blocks = (t.splitlines() for t in section.split("\n\n") if t.startswith("| "))
+    rows = [line for line in trials if "---" not in line][1:]
     assert rows == [f"| Zenoh, async push-sum, snapshot, no shim | 0 | 25 of 40 | {rewards.mean():.2f} "
                     f"| 0 min 12 s | 2.0 |"]  # only the trial whose run directory is there
+    assert blocks[0] == "| episodes | Zenoh, async push-sum, snapshot, no shim, so far |"
+    assert blocks[2:] == [f"| {4 * k + 1}–{4 * k + 4} | {rewards[4 * k:4 * k + 4].mean():.2f} |" for k in range(6)] + [
+        f"| 25 | {rewards[24]:.2f} |"]  # the last block ends with the trial so far
     assert report.figures[-1].name == "async-agreement-under-way"
     assert (tmp_path / "async-agreement-under-way.png").read_bytes()[:4] == b"\x89PNG"
     assert "Finished: 0 of 5 trials" in md

@@ -20,7 +20,7 @@ import numpy as np
 from ..config import RunConfig
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se
 from .figures import CurvePanel, curves_png
-from .summaries import curve_runs, gait_reference, stuck_stats
+from .summaries import block_cell, block_edges, block_label, block_means, curve_runs, gait_reference, stuck_stats
 
 __all__ = ["EXPERIMENT", "SHIMS"]
 
@@ -31,12 +31,15 @@ SHIMS: tuple[tuple[str, str, str, float], ...] = (
 )
 """(condition key, label, shim delay, shim loss) of the runs over Zenoh."""
 
+TWIN = "in-process-snapshot"
+"""The synchronous twin of the runs over Zenoh: their turns and learner, in process, without asynchrony."""
+
 
 def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
     cfg = base.replace(shape="5x3", prescreen=True, support="off", learner="agree-all", rounds=10, theta_rounds=1)
     in_process = cfg.replace(agreement="metropolis", mode="sync")
     conds = [Condition("in-process", "in process, sync metropolis, sequential", in_process),
-             Condition("in-process-snapshot", "in process, sync metropolis, snapshot",
+             Condition(TWIN, "in process, sync metropolis, snapshot",
                        in_process.replace(activation="snapshot"))]
     zenoh = cfg.replace(agreement="push-sum", mode="async", activation="snapshot")
     for key, label, delay, loss in SHIMS:
@@ -68,7 +71,29 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
     fig = Figure("async-agreement", "Learning curves, mean ± s.e. over trials",
                  curves_png([CurvePanel("5x3, pre-screened", curves, reference=gait)],
                             title=f"async-agreement: {scale.episodes:,} episodes per trial"))
-    return Report((table,), (fig,), summary)
+    return Report((table, _blocks_table(conds, records, scale)), (fig,), summary)
+
+
+def _blocks_table(conds: Sequence[Condition], records: Records, scale: Scale) -> Table:
+    """Mean reward per tenth of the episodes of each condition with finished trials, and each Zenoh
+    condition minus the twin on the seeds both finished."""
+    edges = block_edges(scale.episodes)
+    per_seed = {c.key: {r.seed: block_means(r.curve_episode, r.curve_reward, edges) for r in records[c.key]}
+                for c in conds if records[c.key]}
+    shown = [c for c in conds if c.key in per_seed]
+    twin = per_seed.get(TWIN, {})
+    versus = [c for c in shown if c.tags.get("engine") == "actors" and c.key != TWIN]
+    rows = []
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        means = [block_cell([m[i] for m in per_seed[c.key].values()]) for c in shown]
+        gaps = [block_cell([per_seed[c.key][s][i] - twin[s][i] for s in sorted(per_seed[c.key].keys() & twin.keys())],
+                           signed=True) for c in versus]
+        rows.append((block_label(a, b), *means, *gaps))
+    twin_label = next(c.label for c in conds if c.key == TWIN)
+    return Table("async-agreement-blocks", f"Mean reward per block of {edges[1]:,} episodes",
+                 ("episodes", *(c.label for c in shown), *(f"{c.label} − twin" for c in versus)), tuple(rows),
+                 note=f"Mean over each condition's finished trials; \"− twin\": minus the synchronous twin "
+                      f"({twin_label}), over the seeds both finished.")
 
 
 EXPERIMENT = Experiment("async-agreement", "Asynchronous agreement over Zenoh at the thesis' scale",

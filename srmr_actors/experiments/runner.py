@@ -47,12 +47,14 @@ from .base import (
     Report,
     Retest,
     Scale,
+    Table,
     Trial,
     TrialRecord,
     counted,
 )
 from .prespecified import prespecified_policy
 from .registry import get_experiment
+from .summaries import block_cell, block_edges, block_label, block_means
 
 __all__ = ["Plan", "downsample", "plan_experiment", "retest", "run_experiment", "run_trial", "wall_time",
            "write_report"]
@@ -455,7 +457,7 @@ def _under_way(plan: Plan) -> list[UnderWay]:
     return found
 
 
-def _under_way_lines(plan: Plan, under_way: list[UnderWay]) -> list[str]:
+def _under_way_lines(plan: Plan, records: Mapping[str, list[TrialRecord]], under_way: list[UnderWay]) -> list[str]:
     lines = ["## Under way", "",
              "Actor trials cut short or still running (the same command goes on from their checkpoints):", "",
              "| condition | trial | episodes so far | reward, last 1,000 episodes so far | wall time so far | episodes / s |",
@@ -464,7 +466,32 @@ def _under_way_lines(plan: Plan, under_way: list[UnderWay]) -> list[str]:
         tail = u.rewards[-min(1000, len(u.rewards)):].mean()
         lines.append(f"| {u.trial.condition.label} | {u.trial.index} | {len(u.rewards):,} of "
                      f"{u.trial.config.episodes:,} | {tail:.2f} | {_hms(u.wall_s)} | {len(u.rewards) / u.wall_s:.1f} |")
-    return [*lines, "", "Their curves so far are in the last figure below.", ""]
+    return [*lines, "", *_under_way_blocks(plan, records, under_way), "Their curves so far are in the last figure below.", ""]
+
+
+def _under_way_blocks(plan: Plan, records: Mapping[str, list[TrialRecord]], under_way: list[UnderWay]) -> list[str]:
+    """Per seed, mean reward per tenth of the episodes so far: the trials under way beside the
+    finished trials of the same seed, the last block cut where every column has its episodes."""
+    lines = []
+    for seed in sorted({u.trial.config.seed for u in under_way}):
+        mine = [u for u in under_way if u.trial.config.seed == seed]
+        finished = [(c.label, r) for c in plan.conditions for r in records[c.key] if r.seed == seed]
+        reach = max(len(u.rewards) for u in mine)
+        edges = [e for e in block_edges(plan.scale.episodes) if e < reach]
+        last = min((max((e for e in r.curve_episode if e <= reach), default=0) for _, r in finished), default=reach)
+        if last > edges[-1]:
+            edges.append(last)
+        if len(edges) < 2:
+            continue
+        columns = [block_means(r.curve_episode, r.curve_reward, edges) for _, r in finished]
+        columns += [block_means(np.arange(1, len(u.rewards) + 1), u.rewards, edges) for u in mine]
+        heads = [f"{label}, finished" for label, _ in finished] + [f"{u.trial.condition.label}, so far" for u in mine]
+        table = Table("", "", ("episodes", *heads),
+                      tuple((block_label(a, b), *(block_cell([col[i]]) for col in columns))
+                            for i, (a, b) in enumerate(zip(edges[:-1], edges[1:]))))
+        lines += [f"Mean reward per block of episodes, seed {seed}: the trials under way beside the finished "
+                  f"trials of the same seed.", "", table.markdown(), ""]
+    return lines
 
 
 def _under_way_figure(plan: Plan, records: Mapping[str, list[TrialRecord]], under_way: list[UnderWay]) -> Figure:
@@ -523,7 +550,7 @@ def write_report(plan: Plan) -> Report:
              f"{counted(plan.trials_per_condition, 'trial')} each, {plan.scale.episodes:,} episodes x {plan.scale.steps} steps). "
              f"{_timing(sessions, records)}"), ""]
     if under_way:
-        lines += _under_way_lines(plan, under_way)
+        lines += _under_way_lines(plan, records, under_way)
     for table in report.tables:
         lines += [f"## {table.title}", "", table.markdown(), ""]
         if table.note:

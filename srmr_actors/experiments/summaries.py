@@ -1,4 +1,4 @@
-"""Helpers the experiments' reports share: curves over trials, the reference gait, stuck statistics."""
+"""Helpers the experiments' reports share: curves over trials and per block, the reference gait, stuck statistics."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from ..config import RunConfig
 from ..evaluate import evaluate_gait
 from .base import TEST_SEED_OFFSET, Records, TrialRecord, mean_se
 
-__all__ = ["curve_runs", "gait_reference", "horizon_columns", "short", "stuck_stats"]
+__all__ = ["block_cell", "block_edges", "block_label", "block_means", "curve_runs", "gait_reference", "horizon_columns",
+           "short", "stuck_stats"]
 
 
 def curve_runs(records: Sequence[TrialRecord]) -> tuple[np.ndarray, np.ndarray]:
@@ -18,6 +19,42 @@ def curve_runs(records: Sequence[TrialRecord]) -> tuple[np.ndarray, np.ndarray]:
     if not records:
         return np.zeros(0), np.zeros((0, 0))
     return np.asarray(records[0].curve_episode), np.array([r.curve_reward for r in records])
+
+
+def block_edges(episodes: int, blocks: int = 10) -> list[int]:
+    """Episode boundaries of ``blocks`` equal blocks: block i is episodes edges[i]+1 .. edges[i+1]."""
+    return [round(episodes * i / blocks) for i in range(blocks + 1)]
+
+
+def block_label(start: int, end: int) -> str:
+    """Episodes start+1 .. end as a table's row label: "1–10,000", or "25" for one episode."""
+    return f"{end:,}" if end == start + 1 else f"{start + 1:,}–{end:,}"
+
+
+def block_means(ends: Sequence[int], values: np.ndarray, edges: Sequence[int]) -> np.ndarray:
+    """Mean reward per block of episodes (edges[i], edges[i+1]], from a curve of block means.
+
+    ``ends`` is the last episode of each curve point, ``values`` (..., points) the mean reward of each
+    point (a per-episode curve is ends 1, 2, ...). Points weigh by the episodes they cover, so the
+    figure is the episodes' own mean wherever the edges fall on points' ends. NaN for a block the
+    curve does not reach to its end."""
+    ends = np.asarray(ends, dtype=np.int64)
+    values = np.asarray(values, dtype=np.float64)
+    widths = np.diff(ends, prepend=0)
+    out = np.full((*values.shape[:-1], len(edges) - 1), np.nan)
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        inside = (ends > a) & (ends <= b)
+        if ends.size and ends[-1] >= b and inside.any():
+            out[..., i] = values[..., inside] @ widths[inside] / widths[inside].sum()
+    return out
+
+
+def block_cell(values: Sequence[float], signed: bool = False) -> str:
+    """A table cell: the mean of ``values`` to 2 decimals (``signed``: a difference, +0.71 or −1.21),
+    or a dash if there are none or one is missing (NaN)."""
+    if not len(values) or np.isnan(values).any():
+        return "—"
+    return f"{np.mean(values):+.2f}".replace("-", "−") if signed else f"{np.mean(values):.2f}"
 
 
 def gait_reference(cfg: RunConfig, runs: int = 10) -> tuple[float, int]:
