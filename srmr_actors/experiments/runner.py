@@ -486,11 +486,12 @@ def _under_way_blocks(plan: Plan, records: Mapping[str, list[TrialRecord]], unde
         columns = [block_means(r.curve_episode, r.curve_reward, edges) for _, r in finished]
         columns += [block_means(np.arange(1, len(u.rewards) + 1), u.rewards, edges) for u in mine]
         heads = [f"{label}, finished" for label, _ in finished] + [f"{u.trial.condition.label}, so far" for u in mine]
-        table = Table("", "", ("episodes", *heads),
+        table = Table(f"under-way-blocks-seed-{seed}",
+                      f"Mean reward per block of episodes, seed {seed}: the trials under way beside the finished "
+                      f"trials of the same seed.", ("episodes", *heads),
                       tuple((block_label(a, b), *(block_cell([col[i]]) for col in columns))
                             for i, (a, b) in enumerate(zip(edges[:-1], edges[1:]))))
-        lines += [f"Mean reward per block of episodes, seed {seed}: the trials under way beside the finished "
-                  f"trials of the same seed.", "", table.markdown(), ""]
+        lines += [table.title, "", table.markdown(), ""]
     return lines
 
 
