@@ -255,13 +255,17 @@ def test_block_means_weigh_curve_points_by_their_episodes_and_leave_unreached_bl
 
 
 def test_async_agreement_puts_each_zenoh_condition_beside_its_synchronous_twin_per_block(tmp_path):
-    """The per-block table shows the conditions with finished trials and each Zenoh one minus the twin."""
+    """The per-block table and figure show each Zenoh condition minus the twin, on the seeds both finished."""
     plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
     twin = run_trial(next(t for t in plan.trials if t.condition.key == "in-process-snapshot"), tmp_path)
     zenoh = replace(twin, condition="zenoh", curve_reward=[r - 1.5 + 0.1 * k for k, r in enumerate(twin.curve_reward)])
     records = {c.key: [] for c in plan.conditions} | {"in-process-snapshot": [twin], "zenoh": [zenoh]}
-    table = next(t for t in plan.experiment.report(plan.conditions, records, plan.scale, 1).tables
-                 if t.name == "async-agreement-blocks")
+    report = plan.experiment.report(plan.conditions, records, plan.scale, 1)
+    table = next(t for t in report.tables if t.name == "async-agreement-blocks")
+    assert [f.name for f in report.figures] == ["async-agreement", "async-agreement-vs-twin"]
+    assert report.figures[1].png[:4] == b"\x89PNG"
+    alone = records | {"in-process-snapshot": []}  # no twin finished: nothing to set the Zenoh trial against
+    assert [f.name for f in plan.experiment.report(plan.conditions, alone, plan.scale, 1).figures] == ["async-agreement"]
     labels = {c.key: c.label for c in plan.conditions}
     assert table.columns == ("episodes", labels["in-process-snapshot"], labels["zenoh"], f"{labels['zenoh']} − twin")
     assert len(twin.curve_reward) == len(table.rows) == 10  # tiny: 40 episodes, a curve point per block of 4

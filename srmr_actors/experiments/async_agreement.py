@@ -71,7 +71,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
     fig = Figure("async-agreement", "Learning curves, mean ± s.e. over trials",
                  curves_png([CurvePanel("5x3, pre-screened", curves, reference=gait)],
                             title=f"async-agreement: {scale.episodes:,} episodes per trial"))
-    return Report((table, _blocks_table(conds, records, scale)), (fig,), summary)
+    return Report((table, _blocks_table(conds, records, scale)), (fig, *_versus_twin_figure(conds, records)), summary)
 
 
 def _blocks_table(conds: Sequence[Condition], records: Records, scale: Scale) -> Table:
@@ -94,6 +94,31 @@ def _blocks_table(conds: Sequence[Condition], records: Records, scale: Scale) ->
                  ("episodes", *(c.label for c in shown), *(f"{c.label} − twin" for c in versus)), tuple(rows),
                  note=f"Mean over each condition's finished trials; \"− twin\": minus the synchronous twin "
                       f"({twin_label}), over the seeds both finished.")
+
+
+def _versus_twin_figure(conds: Sequence[Condition], records: Records) -> tuple[Figure, ...]:
+    """Each finished Zenoh condition minus the twin, per hundredth of the episodes, seed by seed (none
+    without a finished pair)."""
+    twin = {r.seed: r for r in records[TWIN]}
+    curves = {}
+    for c in conds:
+        pairs = [(r, twin[r.seed]) for r in records[c.key] if c.tags.get("engine") == "actors" and r.seed in twin]
+        if pairs:
+            ends = pairs[0][0].curve_episode
+            edges = block_edges(ends[-1], min(100, len(ends)))
+            gaps = np.array([block_means(r.curve_episode, r.curve_reward, edges)
+                             - block_means(t.curve_episode, t.curve_reward, edges) for r, t in pairs])
+            curves[f"{c.label} − twin"] = (np.array(edges[1:]), gaps)
+    if not curves:
+        return ()
+    per = next(iter(curves.values()))[0][0]  # the first block's last episode: its length
+    png = curves_png([CurvePanel(f"mean reward per block of {per:,} episodes, minus the twin's", curves,
+                                 reference=0.0, reference_label="the twin")],
+                     title="async-agreement: against the synchronous twin",
+                     ylabel="reward − the twin's")
+    return (Figure("async-agreement-vs-twin", "Each Zenoh condition minus its synchronous twin (in process, "
+                   "sync metropolis, snapshot), per block of episodes, mean ± s.e. over the seeds both finished",
+                   png),)
 
 
 EXPERIMENT = Experiment("async-agreement", "Asynchronous agreement over Zenoh at the thesis' scale",

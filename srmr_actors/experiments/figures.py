@@ -35,6 +35,8 @@ class CurvePanel:
     curves: Mapping[str, tuple[np.ndarray, np.ndarray]]
     reference: float | None = None
     """Reference gait's mean displacement, drawn as a dashed line."""
+    reference_label: str = "reference gait"
+    """What the dashed line is, in the legend (beside its value)."""
     marks: Sequence[int] = field(default_factory=tuple)
     """Episodes to mark with a thin vertical line (growth stage ends)."""
 
@@ -68,7 +70,8 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
         for m in panel.marks:
             ax.axvline(m, color="0.6", lw=0.6, ls=":")
         if panel.reference is not None:
-            ax.axhline(panel.reference, color="k", ls="--", lw=0.8, label=f"reference gait ({panel.reference:.1f})")
+            ax.axhline(panel.reference, color="k", ls="--", lw=0.8,
+                       label=f"{panel.reference_label} ({panel.reference:.1f})")
         ax.set_title(panel.title, fontsize=9)
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
