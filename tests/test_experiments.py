@@ -31,7 +31,7 @@ from srmr_actors.experiments import (
 from srmr_actors.experiments.base import TEST_SEED_OFFSET, fmt_mean_se, mean_se
 from srmr_actors.experiments.prespecified import gait_visits, prespecified_policy
 from srmr_actors.experiments.runner import downsample, run_trial
-from srmr_actors.experiments.summaries import block_cell, block_edges, block_means
+from srmr_actors.experiments.summaries import block_cell, block_edges, block_means, minus_twin
 from srmr_actors.experiments.scaffolding import GROWTH, growth_spec
 from srmr_actors.policy import load_policy
 from srmr_actors.provenance import code_version
@@ -252,6 +252,10 @@ def test_block_means_weigh_curve_points_by_their_episodes_and_leave_unreached_bl
     assert block_edges(100_000)[1:3] == [10_000, 20_000]
     assert (block_cell([1.0, 2.0]), block_cell([-1.214], signed=True), block_cell([np.nan]), block_cell([])) == (
         "1.50", "−1.21", "—", "—")
+    twin = types.SimpleNamespace(curve_episode=list(range(4, 41, 4)), curve_reward=[float(k) for k in range(10)])
+    x, gaps = minus_twin(np.arange(1, 26), rewards[:25], twin)  # 25 episodes so far: 6 whole blocks of 4
+    assert list(x) == [4, 8, 12, 16, 20, 24]
+    assert np.allclose(gaps, [rewards[4 * k:4 * k + 4].mean() - k for k in range(6)])
 
 
 def test_async_agreement_puts_each_zenoh_condition_beside_its_synchronous_twin_per_block(tmp_path):
@@ -266,6 +270,10 @@ def test_async_agreement_puts_each_zenoh_condition_beside_its_synchronous_twin_p
     assert report.figures[1].png[:4] == b"\x89PNG"
     alone = records | {"in-process-snapshot": []}  # no twin finished: nothing to set the Zenoh trial against
     assert [f.name for f in plan.experiment.report(plan.conditions, alone, plan.scale, 1).figures] == ["async-agreement"]
+    run = tmp_path / "zenoh-delay" / "trial-000-run"  # a trial under way, beside the twin run_trial finished
+    run.mkdir(parents=True)
+    (run / "metrics.csv").write_text("episode,reward,wall_s\n" + "".join(f"{k + 1},{k / 10},0.5\n" for k in range(25)))
+    assert write_report(plan).figures[-1].caption.endswith("and each minus the twin's finished trial")
     labels = {c.key: c.label for c in plan.conditions}
     assert table.columns == ("episodes", labels["in-process-snapshot"], labels["zenoh"], f"{labels['zenoh']} − twin")
     assert len(twin.curve_reward) == len(table.rows) == 10  # tiny: 40 episodes, a curve point per block of 4
@@ -408,6 +416,7 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
     assert blocks[2:] == [f"| {4 * k + 1}–{4 * k + 4} | {rewards[4 * k:4 * k + 4].mean():.2f} |" for k in range(6)] + [
         f"| 25 | {rewards[24]:.2f} |"]  # the last block ends with the trial so far
     assert report.figures[-1].name == "async-agreement-under-way"
+    assert "minus the twin" not in report.figures[-1].caption  # no twin has finished to set it against
     assert (tmp_path / "async-agreement-under-way.png").read_bytes()[:4] == b"\x89PNG"
     assert "Finished: 0 of 5 trials" in md
 

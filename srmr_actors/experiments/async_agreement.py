@@ -20,7 +20,16 @@ import numpy as np
 from ..config import RunConfig
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se
 from .figures import CurvePanel, curves_png
-from .summaries import block_cell, block_edges, block_label, block_means, curve_runs, gait_reference, stuck_stats
+from .summaries import (
+    block_cell,
+    block_edges,
+    block_label,
+    block_means,
+    curve_runs,
+    gait_reference,
+    minus_twin,
+    stuck_stats,
+)
 
 __all__ = ["EXPERIMENT", "SHIMS"]
 
@@ -97,29 +106,25 @@ def _blocks_table(conds: Sequence[Condition], records: Records, scale: Scale) ->
 
 
 def _versus_twin_figure(conds: Sequence[Condition], records: Records) -> tuple[Figure, ...]:
-    """Each finished Zenoh condition minus the twin, per hundredth of the episodes, seed by seed (none
-    without a finished pair)."""
+    """Each finished Zenoh condition minus the twin per hundredth of the episodes, mean ± s.e. over the
+    seeds both finished (no figure without such a pair)."""
     twin = {r.seed: r for r in records[TWIN]}
     curves = {}
     for c in conds:
         pairs = [(r, twin[r.seed]) for r in records[c.key] if c.tags.get("engine") == "actors" and r.seed in twin]
         if pairs:
-            ends = pairs[0][0].curve_episode
-            edges = block_edges(ends[-1], min(100, len(ends)))
-            gaps = np.array([block_means(r.curve_episode, r.curve_reward, edges)
-                             - block_means(t.curve_episode, t.curve_reward, edges) for r, t in pairs])
-            curves[f"{c.label} − twin"] = (np.array(edges[1:]), gaps)
+            gaps = [minus_twin(r.curve_episode, r.curve_reward, t) for r, t in pairs]
+            curves[f"{c.label} − twin"] = (gaps[0][0], np.array([g for _, g in gaps]))
     if not curves:
         return ()
     per = next(iter(curves.values()))[0][0]  # the first block's last episode: its length
     png = curves_png([CurvePanel(f"mean reward per block of {per:,} episodes, minus the twin's", curves,
-                                 reference=0.0, reference_label="the twin")],
-                     title="async-agreement: against the synchronous twin",
-                     ylabel="reward − the twin's")
+                                 reference=0.0, reference_label="the twin", ylabel="reward − the twin's")],
+                     title="async-agreement: against the synchronous twin")
     return (Figure("async-agreement-vs-twin", "Each Zenoh condition minus its synchronous twin (in process, "
                    "sync metropolis, snapshot), per block of episodes, mean ± s.e. over the seeds both finished",
                    png),)
 
 
 EXPERIMENT = Experiment("async-agreement", "Asynchronous agreement over Zenoh at the thesis' scale",
-                        __doc__.split("\n\n", 1)[1].strip(), conditions, report)
+                        __doc__.split("\n\n", 1)[1].strip(), conditions, report, twin=TWIN)

@@ -277,6 +277,9 @@ class Experiment:
     """(scale, base config with episodes, steps, alpha and base seed) -> conditions."""
     report: Callable[[Sequence[Condition], Records, Scale, int], Report]
     """(conditions, finished records, scale, planned trials per condition) -> report."""
+    twin: str | None = None
+    """The key of a condition the others are set against block by block (their differences from it
+    are the result): a trial under way is then shown minus the twin's finished trial of its seed."""
 
 
 def counted(n: int, noun: str, plural: str = "") -> str:

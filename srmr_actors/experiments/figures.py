@@ -37,6 +37,8 @@ class CurvePanel:
     """Reference gait's mean displacement, drawn as a dashed line."""
     reference_label: str = "reference gait"
     """What the dashed line is, in the legend (beside its value)."""
+    ylabel: str | None = None
+    """This panel's own y axis (a difference, say): the panels of a figure with one share no y axis."""
     marks: Sequence[int] = field(default_factory=tuple)
     """Episodes to mark with a thin vertical line (growth stage ends)."""
 
@@ -48,7 +50,8 @@ covers the least of its panel; a longer one goes under it (inside, it would hide
 
 
 def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "reward (eastward displacement)") -> bytes:
-    """Mean curve with a ± standard-error band per label, one panel per entry."""
+    """Mean curve with a ± standard-error band per label, one panel per entry (``ylabel`` for those
+    without their own)."""
     plt = _plt()
     cols = min(len(panels), 3)
     rows = -(-len(panels) // cols)
@@ -56,7 +59,9 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
     longest = max((len(label) for p in panels for label in p.curves), default=0)
     below = entries > _LEGEND_ENTRIES_INSIDE or longest > _LEGEND_LABEL_INSIDE
     height = 3.6 + (0.12 * entries if below else 0.0)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, height * rows), dpi=110, squeeze=False, sharey=True)
+    own_y = any(p.ylabel is not None for p in panels)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, height * rows), dpi=110, squeeze=False,
+                             sharey=not own_y)
     for ax, panel in zip(axes.flat, panels):
         for label, (x, runs) in panel.curves.items():
             runs = np.atleast_2d(np.asarray(runs, dtype=np.float64))
@@ -79,8 +84,9 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
             ax.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.24))
         else:
             ax.legend(fontsize=6.5, loc="best")
-    for ax in axes[:, 0]:
-        ax.set_ylabel(ylabel, fontsize=8)
+    for k, (ax, panel) in enumerate(zip(axes.flat, panels)):
+        if panel.ylabel is not None or k % cols == 0:
+            ax.set_ylabel(panel.ylabel or ylabel, fontsize=8)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=10)

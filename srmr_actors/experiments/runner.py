@@ -54,7 +54,7 @@ from .base import (
 )
 from .prespecified import prespecified_policy
 from .registry import get_experiment
-from .summaries import block_cell, block_edges, block_label, block_means
+from .summaries import block_cell, block_edges, block_label, block_means, minus_twin
 
 __all__ = ["Plan", "downsample", "plan_experiment", "retest", "run_experiment", "run_trial", "wall_time",
            "write_report"]
@@ -511,10 +511,34 @@ def _under_way_figure(plan: Plan, records: Mapping[str, list[TrialRecord]], unde
     reach = max(len(u.rewards) for u in under_way)
     near = {label: (x[x <= reach], runs[:, x <= reach]) for label, (x, runs) in curves.items()}
     seed = f"seed {', '.join(map(str, sorted(seeds)))}"
-    png = curves_png([CurvePanel(seed, curves), CurvePanel(f"{seed}: the first {reach:,} episodes", near)],
-                     title=f"{plan.experiment.name}: learning so far")
+    panels = [CurvePanel(seed, curves), CurvePanel(f"{seed}: the first {reach:,} episodes", near)]
+    gaps = _minus_twin_curves(plan, records, under_way)
+    if gaps:
+        per = next(iter(gaps.values()))[0][0]
+        panels.append(CurvePanel(f"{seed}: minus the twin, per block of {per:,} episodes", gaps,
+                                 ylabel="reward − the twin's"))
+    png = curves_png(panels, title=f"{plan.experiment.name}: learning so far")
     return Figure(f"{plan.experiment.name}-under-way",
-                  "Learning so far: the trials under way beside the finished trials of the same seed", png)
+                  "Learning so far: the trials under way beside the finished trials of the same seed"
+                  + (", and each minus the twin's finished trial" if gaps else ""), png)
+
+
+def _minus_twin_curves(plan: Plan, records: Mapping[str, list[TrialRecord]],
+                       under_way: list[UnderWay]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Every curve of the under-way figure minus the experiment's twin (its own at 0, so each line
+    keeps its colour), for the seeds whose twin has finished; empty without a twin."""
+    twins = {r.seed: r for r in records.get(plan.experiment.twin or "", [])}
+    seeds = {u.trial.config.seed for u in under_way} & twins.keys()
+    gaps = {}
+    for c in plan.conditions:
+        runs = [minus_twin(r.curve_episode, r.curve_reward, twins[r.seed]) for r in records[c.key] if r.seed in seeds]
+        if runs:
+            gaps[f"{c.label}, finished"] = (runs[0][0], np.array([g for _, g in runs]))
+    for u in under_way:
+        if u.trial.config.seed in seeds:
+            x, g = minus_twin(np.arange(1, len(u.rewards) + 1), u.rewards, twins[u.trial.config.seed])
+            gaps[f"{u.trial.condition.label}, {len(u.rewards):,} episodes so far"] = (x, g[None, :])
+    return gaps
 
 
 def write_report(plan: Plan) -> Report:

@@ -11,7 +11,7 @@ from ..evaluate import evaluate_gait
 from .base import TEST_SEED_OFFSET, Records, TrialRecord, mean_se
 
 __all__ = ["block_cell", "block_edges", "block_label", "block_means", "curve_runs", "gait_reference", "horizon_columns",
-           "short", "stuck_stats"]
+           "minus_twin", "short", "stuck_stats"]
 
 
 def curve_runs(records: Sequence[TrialRecord]) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +55,15 @@ def block_cell(values: Sequence[float], signed: bool = False) -> str:
     if not len(values) or np.isnan(values).any():
         return "—"
     return f"{np.mean(values):+.2f}".replace("-", "−") if signed else f"{np.mean(values):.2f}"
+
+
+def minus_twin(ends: Sequence[int], rewards: np.ndarray, twin: TrialRecord, blocks: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """(last episode of each block, mean reward per block minus the twin's) over ``blocks`` equal blocks
+    of the twin's episodes (at most one per point of its curve), cut where the curve stops."""
+    edges = block_edges(twin.curve_episode[-1], min(blocks, len(twin.curve_episode)))
+    gaps = block_means(ends, rewards, edges) - block_means(twin.curve_episode, twin.curve_reward, edges)
+    reached = int(np.sum(~np.isnan(gaps)))
+    return np.array(edges[1:reached + 1]), gaps[:reached]
 
 
 def gait_reference(cfg: RunConfig, runs: int = 10) -> tuple[float, int]:
