@@ -275,6 +275,14 @@ def test_async_agreement_puts_each_zenoh_condition_beside_its_synchronous_twin_p
     (run / "metrics.csv").write_text("episode,reward,wall_s\n" + "".join(f"{k + 1},{k / 10},0.5\n" for k in range(25)))
     assert write_report(plan).figures[-1].caption.endswith("and each minus the twin's finished trial")
     labels = {c.key: c.label for c in plan.conditions}
+    md = (tmp_path / "report.md").read_text()
+    section = md[md.index("## Under way"):].split("\n## ")[0]
+    under_way = [line for line in [t for t in section.split("\n\n") if t.startswith("| ")][1].splitlines()
+                 if "---" not in line]
+    assert under_way[0].endswith(f"| {labels['zenoh-delay']}, so far | {labels['zenoh-delay']} − twin |")
+    so_far = [np.mean([k / 10 for k in range(4 * j, 4 * j + 4)]) for j in range(6)]
+    assert [line.split(" | ")[-2:] for line in under_way[1:7]] == [
+        [f"{r:.2f}", f"{r - twin.curve_reward[j]:+.2f} |".replace("-", "−")] for j, r in enumerate(so_far)]
     assert table.columns == ("episodes", labels["in-process-snapshot"], labels["zenoh"], f"{labels['zenoh']} − twin")
     assert len(twin.curve_reward) == len(table.rows) == 10  # tiny: 40 episodes, a curve point per block of 4
     for k, row in enumerate(table.rows):

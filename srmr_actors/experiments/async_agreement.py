@@ -66,8 +66,8 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
         walls = [r.wall_time_s for r in recs]
         rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se([r.last_1000_mean for r in recs], 2, planned),
                      fmt_mean_se([r.displacement_mean for r in recs], 2), fmt_mean_se([r.n_stuck for r in recs], 1),
-                     f"{np.mean(walls) / 60:.1f}" if walls else "-",
-                     f"{c.config.episodes / np.mean(walls):.1f}" if walls else "-"))
+                     f"{np.mean(walls) / 60:.1f}" if walls else "—",
+                     f"{c.config.episodes / np.mean(walls):.1f}" if walls else "—"))
         summary["conditions"][c.key] = {**stuck_stats(recs), "wall_time_s": walls}
         if recs:
             curves[c.label] = curve_runs(recs)

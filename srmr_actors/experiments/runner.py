@@ -471,7 +471,9 @@ def _under_way_lines(plan: Plan, records: Mapping[str, list[TrialRecord]], under
 
 def _under_way_blocks(plan: Plan, records: Mapping[str, list[TrialRecord]], under_way: list[UnderWay]) -> list[str]:
     """Per seed, mean reward per tenth of the episodes so far: the trials under way beside the
-    finished trials of the same seed, the last block cut where every column has its episodes."""
+    finished trials of the same seed and, where the twin of that seed has finished, each trial under
+    way minus the twin; the last block cut where every column has its episodes."""
+    twins = {r.seed: r for r in records.get(plan.experiment.twin or "", [])}
     lines = []
     for seed in sorted({u.trial.config.seed for u in under_way}):
         mine = [u for u in under_way if u.trial.config.seed == seed]
@@ -484,12 +486,19 @@ def _under_way_blocks(plan: Plan, records: Mapping[str, list[TrialRecord]], unde
         if len(edges) < 2:
             continue
         columns = [block_means(r.curve_episode, r.curve_reward, edges) for _, r in finished]
-        columns += [block_means(np.arange(1, len(u.rewards) + 1), u.rewards, edges) for u in mine]
+        so_far = [block_means(np.arange(1, len(u.rewards) + 1), u.rewards, edges) for u in mine]
         heads = [f"{label}, finished" for label, _ in finished] + [f"{u.trial.condition.label}, so far" for u in mine]
+        gaps = []
+        if seed in twins:
+            twin = block_means(twins[seed].curve_episode, twins[seed].curve_reward, edges)
+            gaps = [col - twin for col in so_far]
+            heads += [f"{u.trial.condition.label} − twin" for u in mine]
+        cells = [(col, False) for col in columns + so_far] + [(gap, True) for gap in gaps]
         table = Table(f"under-way-blocks-seed-{seed}",
                       f"Mean reward per block of episodes, seed {seed}: the trials under way beside the finished "
-                      f"trials of the same seed.", ("episodes", *heads),
-                      tuple((block_label(a, b), *(block_cell([col[i]]) for col in columns))
+                      f"trials of the same seed" + (", and each trial under way minus the twin's." if gaps else "."),
+                      ("episodes", *heads),
+                      tuple((block_label(a, b), *(block_cell([col[i]], signed) for col, signed in cells))
                             for i, (a, b) in enumerate(zip(edges[:-1], edges[1:]))))
         lines += [table.title, "", table.markdown(), ""]
     return lines
