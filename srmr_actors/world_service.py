@@ -245,7 +245,7 @@ class WorldService:
                                on_timestep=lambda e: self.frames.show(e.episode, e.steps_done, e.lattice))
         self.frames.show(self.ep, 0, episode.lattice)
         self.reports.clear()
-        self.ctl.put(start_body(self.n), ep=self.ep, t=0)
+        self.ctl.put(start_body(self.n, cfg.rounds), ep=self.ep, t=0)
         if self.agree_values is None:
             with self.lock:
                 self.playing = episode

@@ -35,6 +35,7 @@ HEADER = Header(run=RUN, ep=4, t=7, src=2, seq=11, stamp=1_700_000_000_000_000_0
 VALID_BODIES: dict[str, tuple[Schema, dict[str, Any]]] = {
     "ctl": (CTL, {"cmd": "end", "reward": 1.25, "n": 15, "reason": "episode over"}),
     "ctl-minimal": (CTL, {"cmd": "start"}),
+    "ctl-start": (CTL, {"cmd": "start", "n": 15, "rounds": 10}),
     "obs": (OBS, {"obs": 511, "mask": 0b100000001, "turn": 3}),
     "act": (ACT, {"a": 8}),
     "reward": (
@@ -212,6 +213,7 @@ def test_episode() -> None:
         (CTL, {"cmd": "pause"}),
         (CTL, {"cmd": "stop", "reason": "x" * 201}),
         (CTL, {"cmd": "start", "n": 0}),
+        (CTL, {"cmd": "start", "n": 15, "rounds": -1}),
         (CTL, {"cmd": "end", "reward": math.nan}),
         (REWARD, dict(VALID_BODIES["reward"][1], r=math.inf)),
         (REWARD, dict(VALID_BODIES["reward"][1], nbrs=np.array([1, 15], np.int32))),

@@ -48,17 +48,20 @@ def test_the_view_state_follows_frames_rewards_and_agreement_and_ignores_foreign
     state.frame(_msg({"pos": cells.ravel(), "terrain": np.array([4, 0], np.int32)}, ep=2, t=7))
     assert (state.episode, state.t, state.pos, state.terrain) == (3, 7, cells.tolist(), [[4, 0]])
     state.frame(_msg({"pos": np.zeros(4, np.int32), "terrain": np.zeros(0, np.int32)}, run="other"))
+    reward_round = {"deg": 1, "w": 2.0, "idx": np.zeros(0, np.int32), "n_val": np.zeros(0), "e_val": np.zeros(0),
+                    "size": 0}
+    state.agreement(_msg({**reward_round, "r": 100.0}, ep=0, t=0, src=3))  # before any start: K is not known
+    state.control(_msg({"cmd": "start", "n": 3, "rounds": 3}, ep=0))
     state.control(_msg({"cmd": "end", "reward": 0.5}, ep=0))
     state.control(_msg({"cmd": "end", "reward": 1.5}, ep=1))
     state.control(_msg({"cmd": "end", "reward": 9.0}, ep=1))  # a duplicate end is not a new episode
     for ep, estimates in ((0, ([1.0, 3.0, 8.0], [2.0, 2.5, 3.0])), (1, ([0.0, 4.0], [1.0, 2.0]))):
         for k, values in enumerate(zip(*estimates)):
             for src, r in enumerate(values):
-                state.agreement(_msg({"deg": 1, "r": r * 2, "w": 2.0, "idx": np.zeros(0, np.int32),
-                                      "n_val": np.zeros(0), "e_val": np.zeros(0), "size": 0}, ep=ep, t=k, src=src))
-    theta = {"deg": 1, "r": 0.0, "w": 1.0, "idx": np.arange(2, dtype=np.int32), "n_val": np.array([-0.5, 0.5]),
-             "e_val": np.zeros(2), "size": 2304}
-    state.agreement(_msg(theta, ep=0, t=3, src=0))  # a theta-mixing round after the K: no reward estimate
+                state.agreement(_msg({**reward_round, "r": r * 2}, ep=ep, t=k, src=src))
+    theta = {"deg": 1, "r": 0.0, "w": 1.0, "idx": np.zeros(0, np.int32), "n_val": np.zeros(0),
+             "e_val": np.zeros(0), "size": 2304}
+    state.agreement(_msg(theta, ep=0, t=3, src=0))  # a theta-mixing round (t >= K), its table still unchanged
     snap = state.snapshot()
     assert snap["n_modules"] == 3 and snap["rewards"] == [[1, 0.5], [2, 1.5]]
     # the finished episode (wire ep 0 while ep 1 is under way): max - min per round

@@ -41,9 +41,9 @@ class Reward(NamedTuple):
     body: dict
 
 
-def start_body(n: int) -> dict:
-    """world/ctl: an episode of ``n`` modules starts."""
-    return {"cmd": "start", "n": n}
+def start_body(n: int, rounds: int) -> dict:
+    """world/ctl: an episode of ``n`` modules starts; its agreement rounds on the reward are t < ``rounds``."""
+    return {"cmd": "start", "n": n, "rounds": rounds}
 
 
 def end_body(reward: float) -> dict:

@@ -181,7 +181,7 @@ def _world(recs: list[_Rec], cfg: RunConfig, run: str, episodes: int) -> _Outbox
     rng = world_rng(cfg.seed)
     ctl = keys.world_ctl(run)
     for ep in range(episodes):
-        out.put(ctl, WORLD, start_body(n), ep=ep, t=0)
+        out.put(ctl, WORLD, start_body(n, cfg.rounds), ep=ep, t=0)
         episode = WorldEpisode(cfg, ep, rng, alive=range(n))
 
         def answer(ask: Ask, ep: int = ep) -> int | None:

@@ -32,10 +32,12 @@ CTL = Schema(
         "cmd": Field(str, choices=frozenset({"start", "end", "stop"})),
         "reward": Field(float, optional=True),
         "n": Field(int, lo=1, optional=True),
+        "rounds": Field(int, lo=0, optional=True),
         "reason": Field(str, optional=True, max_len=200),
     }
 )
-"""World control: episode start and end (with the global reward), or stop (with a reason)."""
+"""World control: episode start (with the module count and K, so that a viewer joining mid-run tells
+reward rounds, t < K, from theta rounds), end (with the global reward), or stop (with a reason)."""
 
 OBS = Schema(
     {

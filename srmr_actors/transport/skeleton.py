@@ -78,7 +78,7 @@ class Pattern:
         return encode(self._header(mid), {"a": 4})
 
     def ctl(self) -> bytes:
-        return encode(self._header(WORLD), {"cmd": "start", "n": self.n})
+        return encode(self._header(WORLD), {"cmd": "start", "n": self.n, "rounds": self.rounds})
 
     def reward(self, mid: int) -> bytes:
         k = len(self.nbrs[mid])

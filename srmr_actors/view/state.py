@@ -9,8 +9,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from srmr_actors.transport.codec import I32_ARRAY, WORLD, Field, Message, Reject, Schema, decode
 from srmr_actors.transport.messages import AGREE, CTL
 
@@ -25,11 +23,6 @@ _LIMITS = {"n_modules": 1 << 20}
 
 _KEPT_EPISODES = 3
 """Agreement rounds are kept for the last few episodes only."""
-
-
-def is_theta_round(body: dict) -> bool:
-    """A theta-mixing round: its table part carries theta (``e_val`` all zero), not a reward estimate."""
-    return len(body["idx"]) > 0 and not np.any(body["e_val"])
 
 
 def disagreement(values: dict[int, dict[int, float]]) -> tuple[list[int], list[float]]:
@@ -56,6 +49,9 @@ class ViewState:
         """Messages that failed the receiver's checks (foreign or broken), ignored."""
         self.version = 0
         """Bumped on every change, so a page is sent only what is new."""
+        self.rounds: int | None = None
+        """K, from the world's episode start: rounds t < K agree on the reward, the later ones (theta
+        mixing) carry no reward estimate. Agreement heard before the first start is not shown."""
         self._agree: dict[int, dict[int, dict[int, float]]] = {}
 
     def _decode(self, payload: bytes, schema: Schema) -> Message | None:
@@ -81,7 +77,9 @@ class ViewState:
         m = self._decode(payload, CTL)
         if m is None:
             return
-        if m.body["cmd"] == "end" and "reward" in m.body:
+        if m.body["cmd"] == "start" and "rounds" in m.body:
+            self.rounds = m.body["rounds"]
+        elif m.body["cmd"] == "end" and "reward" in m.body:
             if not self.rewards or m.ep + 1 > self.rewards[-1][0]:
                 self.rewards.append((m.ep + 1, m.body["reward"]))
         elif m.body["cmd"] == "stop":
@@ -90,7 +88,7 @@ class ViewState:
 
     def agreement(self, payload: bytes) -> None:
         m = self._decode(payload, AGREE)
-        if m is None or m.src < 0 or not m.body["w"] or is_theta_round(m.body):
+        if m is None or self.rounds is None or m.t >= self.rounds or m.src < 0 or not m.body["w"]:
             return
         rounds = self._agree.setdefault(m.ep, {})
         rounds.setdefault(m.t, {})[m.src] = m.body["r"] / m.body["w"]
