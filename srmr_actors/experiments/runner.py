@@ -469,11 +469,16 @@ def _under_way_lines(plan: Plan, records: Mapping[str, list[TrialRecord]], under
     return [*lines, "", *_under_way_blocks(plan, records, under_way), "Their curves so far are in the last figure below.", ""]
 
 
+def _twins(plan: Plan, records: Mapping[str, list[TrialRecord]]) -> dict[int, TrialRecord]:
+    """The experiment's twin condition's finished trials by seed; empty without a twin."""
+    return {r.seed: r for r in records.get(plan.experiment.twin or "", [])}
+
+
 def _under_way_blocks(plan: Plan, records: Mapping[str, list[TrialRecord]], under_way: list[UnderWay]) -> list[str]:
     """Per seed, mean reward per tenth of the episodes so far: the trials under way beside the
     finished trials of the same seed and, where the twin of that seed has finished, each trial under
     way minus the twin; the last block cut where every column has its episodes."""
-    twins = {r.seed: r for r in records.get(plan.experiment.twin or "", [])}
+    twins = _twins(plan, records)
     lines = []
     for seed in sorted({u.trial.config.seed for u in under_way}):
         mine = [u for u in under_way if u.trial.config.seed == seed]
@@ -536,7 +541,7 @@ def _minus_twin_curves(plan: Plan, records: Mapping[str, list[TrialRecord]],
                        under_way: list[UnderWay]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Every curve of the under-way figure minus the experiment's twin (its own at 0, so each line
     keeps its colour), for the seeds whose twin has finished; empty without a twin."""
-    twins = {r.seed: r for r in records.get(plan.experiment.twin or "", [])}
+    twins = _twins(plan, records)
     seeds = {u.trial.config.seed for u in under_way} & twins.keys()
     gaps = {}
     for c in plan.conditions:
