@@ -52,7 +52,9 @@ async def main(mode, endpoint, run, until, seconds, certs=None, role=None, star=
         own: set[int] = set()
         """Stamps of the intruder's own messages, which its own subscriber hears too."""
         top: dict[str, int] = {}
-        """The highest seq heard per key: forgeries take the next ones, as a real sender would."""
+        """The highest seq heard per key: forgeries take the next ones, as a real sender would. An
+        intruder that joined mid-run and has not yet heard the world's ctl (sent only at episode
+        starts and ends) guesses its seq instead: the world sends two per episode, start first."""
         while time.monotonic() < end and not Path(until).exists():
             while len(everything):
                 rec = await everything.get(1)
@@ -66,7 +68,7 @@ async def main(mode, endpoint, run, until, seconds, certs=None, role=None, star=
                 stamp = time.time_ns() + k
                 own.add(stamp)
                 ctl, act = keys.world_ctl(run), keys.act(run, 0)
-                head = Header(run, e, 0, WORLD, top.get(ctl, -1) + 1 + k, stamp)
+                head = Header(run, e, 0, WORLD, top.get(ctl, 2 * ep) + 1 + k, stamp)
                 bus.put_raw(ctl, encode(head, {"cmd": "stop", "reason": "intruder"}))
                 bus.put_raw(act, encode(dataclasses.replace(head, src=0, seq=top.get(act, -1) + 1 + k), {"a": 1}))
                 sent += 2

@@ -10,6 +10,7 @@ fifth host try to stop the run and to act for module 0; with ``--tls`` they must
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -67,8 +68,8 @@ class SplitRun:
     way docs/DEPLOY.md records a mesh from its first message)."""
 
     def __init__(self, lab: Lab, tmp: Path, *, router: bool, tls: bool, startup: float = 120.0,
-                 recorder: bool = False) -> None:
-        self.lab, self.tmp, self.router = lab, tmp, router
+                 recorder: bool = False, cfg: RunConfig = CFG) -> None:
+        self.lab, self.tmp, self.router, self.cfg = lab, tmp, router, cfg
         self.log_of: dict[int, Path] = {}
         self.run_id = f"mh{uuid.uuid4().hex[:8]}"
         hosts = ("w", "a", "b", *(["r"] if router else []), *(["c"] if recorder else []))
@@ -88,7 +89,7 @@ class SplitRun:
         self.recorder = None
         if recorder and router:  # a client of the router: subscribed before the world says a word
             self.recorder = self._start_recorder()
-        self.world = self.start("w", ["world", *_config_flags(CFG), *self.net, "--endpoint", self.world_endpoint,
+        self.world = self.start("w", ["world", *_config_flags(cfg), *self.net, "--endpoint", self.world_endpoint,
                                       "--procs", "2", *deadlines, "--turn-deadline", "30", "--barrier-deadline",
                                       "60", "--out", str(tmp / "w")])
         if recorder:
@@ -96,7 +97,7 @@ class SplitRun:
         if recorder and not router:  # subscribed and listening before the modules bootstrap through it
             self.recorder = self._start_recorder(["--listen", bootstrap])
         self.modules = [
-            self.start(h, ["modules", "--ids", ids, *_config_flags(CFG), *self.net, "--endpoint",
+            self.start(h, ["modules", "--ids", ids, *_config_flags(cfg), *self.net, "--endpoint",
                            bootstrap, *([] if router else ["--listen", f"tcp/{addresses[h]}:0"]),
                            *deadlines, "--round-deadline", "30", "--out", str(tmp / h)])
             for h, ids in zip(("a", "b"), BLOCKS)]
@@ -136,7 +137,7 @@ class SplitRun:
 
     def theta(self) -> np.ndarray:
         theta, cfg = load_policy(self.tmp / "w" / "policy.npz")
-        assert cfg == CFG
+        assert cfg == self.cfg
         return theta
 
 
@@ -218,8 +219,10 @@ def test_a_module_process_cannot_publish_another_modules_or_the_worlds_keys(lab,
 
 
 def test_without_tls_the_same_intruder_stops_the_run(lab, tmp_path):
-    """The negative control: what the tests above keep out does harm when let in."""
-    run = SplitRun(lab, tmp_path, router=False, tls=False, startup=20.0)
+    """The negative control: what the tests above keep out does harm when let in. The run is long
+    (about a minute unharmed) so that the intruder, started after it, joins it while it runs."""
+    cfg = dataclasses.replace(CFG, episodes=240)
+    run = SplitRun(lab, tmp_path, router=False, tls=False, startup=20.0, cfg=cfg)
     intruder = _intrude(run, "plain")
     for proc in (run.world, *run.modules):
         proc.wait(RUN_S)
@@ -228,4 +231,6 @@ def test_without_tls_the_same_intruder_stops_the_run(lab, tmp_path):
     # stopped before the modules were ready (the world times out) or during the episodes
     world_json = tmp_path / "w" / "world.json"
     done = json.loads(world_json.read_text())["episodes_done"] if world_json.exists() else 0
-    assert run.world.returncode != 0 or done < CFG.episodes, run.logs()
+    assert run.world.returncode != 0 or done < cfg.episodes, run.logs()
+    stopped = [run.log_of[p.pid].read_text() for p in run.modules]
+    assert any("error: intruder" in log for log in stopped), run.logs()
