@@ -167,6 +167,28 @@ async def test_a_handler_answers_on_the_zenoh_thread_and_passes_the_rest_on(
     assert "failed on a zenoh thread" in caplog.text and len(turns) == 0
 
 
+async def test_a_turn_in_hand_when_its_bus_closes_is_dropped_without_an_error(
+    world: Bus, port: int, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A module process that stops during a turn: its answer has nowhere to go, and that is no failure."""
+    in_hand = threading.Event()
+    async with Bus(zenoh_config(connect=[_endpoint(port)])) as module:
+        replies = module.publisher(keys.act(RUN, 1), src=1, run=RUN)
+
+        def answer(rec: Received) -> bool:
+            in_hand.set()
+            time.sleep(0.3)  # the bus closes meanwhile
+            replies.put({"a": 0}, ep=0, t=0)
+            return True
+
+        module.subscribe(keys.act(RUN, 0), on_thread=answer)
+        await _ready_pair(module, world, keys.act(RUN, 2))
+        world.publisher(keys.act(RUN, 0), src=-1, run=RUN).put({"a": 0}, ep=0, t=0)
+        assert await asyncio.to_thread(in_hand.wait, 5)
+    await asyncio.sleep(0.5)  # the handler has returned
+    assert "failed on a zenoh thread" not in caplog.text
+
+
 async def test_outboxes_sending_together_go_out_at_the_end_of_the_loop_iteration(world: Bus, module: Bus) -> None:
     inbox = await _ready_pair(world, module, keys.agree(RUN, 0))
     outs = [module.publisher(keys.agree(RUN, 0), src=i, run=RUN, together=True) for i in (0, 1)]

@@ -426,7 +426,9 @@ class Bus:
         await self._stack.aclose()
 
     def _close_entities(self) -> None:
-        for entity in list(self._entities):
+        """Subscribers first: a sample that arrives while the bus closes must find no handler that
+        would answer it on an outbox already closed."""
+        for entity in sorted(self._entities, key=lambda e: not isinstance(e, Inbox)):
             entity.close()
 
     def _live(self) -> tuple[zenoh.Session, asyncio.AbstractEventLoop]:
@@ -474,7 +476,8 @@ class Bus:
                     if not on_thread(rec):
                         feed(rec)
                 except Exception:
-                    log.exception("handler of %r failed on a zenoh thread; the sample is dropped", rec.key)
+                    if self._session is not None:  # not a sample that met an outbox the closing bus shut
+                        log.exception("handler of %r failed on a zenoh thread; the sample is dropped", rec.key)
 
             return session.declare_subscriber(key_expr, on_network_thread(on_sample))
 
