@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from tools import cli
+
 pytestmark = pytest.mark.procs  # every test here starts processes or Zenoh sessions
 
 SRMR = [sys.executable, "-m", "tools.cli"]
@@ -76,14 +78,26 @@ def test_interrupt_stops_learning_and_leaves_no_partial_results(tmp_path):
     proc = subprocess.Popen([*SRMR, "learn", "--episodes", "10000000", "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(6)
+        deadline = time.monotonic() + 120
+        while not out.exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)  # the command holds its directory once it has started: then it is learning
+        time.sleep(2)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
     assert proc.returncode == 130, err
     assert "interrupted" in err
-    assert not out.exists() or not any(p.name.endswith(".tmp") for p in out.rglob("*"))
+    assert not any(p.name.endswith(".tmp") for p in out.rglob("*"))
+
+
+def test_ctrl_c_while_a_command_starts_is_one_line_too(monkeypatch, capsys):
+    """Importing every command's module takes seconds on a busy machine; Ctrl-C then is no traceback."""
+    def interrupted():
+        raise KeyboardInterrupt
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["learn"]) == 130
+    assert capsys.readouterr().err == "srmr: interrupted\n"
 
 
 def test_a_killed_run_stops_as_ctrl_c_does_with_one_line_and_its_results_so_far(tmp_path):

@@ -229,9 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    from srmr_actors.launcher import RunFailed
+    try:
+        parser = build_parser()  # imports every command's module: seconds on a busy machine
+        args = parser.parse_args(argv)
+        from srmr_actors.launcher import RunFailed
+    except KeyboardInterrupt:  # Ctrl-C before the command began: nothing to stop or write
+        print("srmr: interrupted", file=sys.stderr)
+        return 130
 
     # ``kill`` ends a command as Ctrl-C does: children stopped, results so far written, one line
     signal.signal(signal.SIGTERM, signal.default_int_handler)
