@@ -100,6 +100,19 @@ def test_ctrl_c_while_a_command_starts_is_one_line_too(monkeypatch, capsys):
     assert capsys.readouterr().err == "srmr: interrupted\n"
 
 
+def test_kill_while_a_command_starts_is_one_line_too():
+    """``kill`` during the parser's imports ends as Ctrl-C does there, not silently on the signal's default."""
+    script = ("import os, signal, sys, time\n"
+              "from tools import cli\n"
+              "def starting():\n"
+              "    os.kill(os.getpid(), signal.SIGTERM)\n"
+              "    time.sleep(30)\n"
+              "cli.build_parser = starting\n"
+              "sys.exit(cli.main(['learn']))\n")
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert (proc.returncode, proc.stderr) == (130, "srmr: interrupted\n")
+
+
 def test_a_killed_run_stops_as_ctrl_c_does_with_one_line_and_its_results_so_far(tmp_path):
     """``kill PID`` reaches only the command's own process: it must stop the world and the modules
     itself, write what it has and say so (before, it died silently on the signal's default)."""

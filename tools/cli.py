@@ -229,16 +229,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # ``kill`` ends a command as Ctrl-C does: children stopped, results so far written, one line
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         parser = build_parser()  # imports every command's module: seconds on a busy machine
         args = parser.parse_args(argv)
         from srmr_actors.launcher import RunFailed
-    except KeyboardInterrupt:  # Ctrl-C before the command began: nothing to stop or write
+    except KeyboardInterrupt:  # Ctrl-C or kill before the command began: nothing to stop or write
         print("srmr: interrupted", file=sys.stderr)
         return 130
 
-    # ``kill`` ends a command as Ctrl-C does: children stopped, results so far written, one line
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         args = apply_config_file(parser, argv, args)
         return int(args.func(args) or 0)
