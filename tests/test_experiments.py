@@ -250,8 +250,8 @@ def test_block_means_weigh_curve_points_by_their_episodes_and_leave_unreached_bl
     short = block_means(np.arange(1, 61), rewards[:60], block_edges(100, 4))  # 60 of 100 episodes so far
     assert np.allclose(short[:2], [13.0, 38.0]) and np.isnan(short[2:]).all()
     assert block_edges(100_000)[1:3] == [10_000, 20_000]
-    assert (block_cell([1.0, 2.0]), block_cell([-1.214], signed=True), block_cell([np.nan]), block_cell([])) == (
-        "1.50", "−1.21", "—", "—")
+    assert (block_cell([1.0, 2.0]), block_cell([-1.214], signed=True), block_cell([-1.0, -2.0], signed=True),
+            block_cell([np.nan]), block_cell([])) == ("1.50 ± 0.50", "−1.21", "−1.50 ± 0.50", "—", "—")
     twin = types.SimpleNamespace(curve_episode=list(range(4, 41, 4)), curve_reward=[float(k) for k in range(10)])
     x, gaps = minus_twin(np.arange(1, 26), rewards[:25], twin)  # 25 episodes so far: 6 whole blocks of 4
     assert list(x) == [4, 8, 12, 16, 20, 24]

@@ -101,8 +101,8 @@ def _blocks_table(conds: Sequence[Condition], records: Records, scale: Scale) ->
     twin_label = next(c.label for c in conds if c.key == TWIN)
     return Table("async-agreement-blocks", f"Mean reward per block of {edges[1]:,} episodes",
                  ("episodes", *(c.label for c in shown), *(f"{c.label} − twin" for c in versus)), tuple(rows),
-                 note=f"Mean over each condition's finished trials; \"− twin\": minus the synchronous twin "
-                      f"({twin_label}), over the seeds both finished.")
+                 note=f"Mean (± s.e. where several seeds finished) over each condition's finished trials; "
+                      f"\"− twin\": minus the synchronous twin ({twin_label}), over the seeds both finished.")
 
 
 def _versus_twin_figure(conds: Sequence[Condition], records: Records) -> tuple[Figure, ...]:

@@ -51,10 +51,13 @@ def block_means(ends: Sequence[int], values: np.ndarray, edges: Sequence[int]) -
 
 def block_cell(values: Sequence[float], signed: bool = False) -> str:
     """A table cell: the mean of ``values`` to 2 decimals (``signed``: a difference, +0.71 or −1.21),
-    or a dash if there are none or one is missing (NaN)."""
+    ± its standard error over several values (seeds spread more than one value shows), or a dash
+    if there are none or one is missing (NaN)."""
     if not len(values) or np.isnan(values).any():
         return "—"
-    return f"{np.mean(values):+.2f}".replace("-", "−") if signed else f"{np.mean(values):.2f}"
+    m, se = mean_se(values)
+    text = f"{m:+.2f}".replace("-", "−") if signed else f"{m:.2f}"
+    return f"{text} ± {se:.2f}" if len(values) > 1 else text
 
 
 def minus_twin(ends: Sequence[int], rewards: np.ndarray, twin: TrialRecord, blocks: int = 100) -> tuple[np.ndarray, np.ndarray]:
