@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import pickle
 import queue as queue_mod
 import signal
+import sys
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -12,7 +15,7 @@ import numpy as np
 from .config import RunConfig
 from .engine import TrainResult, train
 
-__all__ = ["run_trials", "pool_map"]
+__all__ = ["run_trials", "pool_map", "spawn_map"]
 
 
 def _worker(index: int, cfg: RunConfig, theta0, frozen, progress: Callable[[int], None]) -> tuple[int, TrainResult]:
@@ -62,6 +65,90 @@ def pool_map(worker: Callable, argsets: Sequence[tuple], *, procs: int, progress
                 progress(progress_q.get(timeout=0.05))
             except queue_mod.Empty:
                 break
+
+
+def _drain(progress_q: mp.Queue, progress: Callable[[int], None], wait: float) -> None:
+    try:
+        progress(progress_q.get(timeout=wait))
+        while True:
+            progress(progress_q.get_nowait())
+    except queue_mod.Empty:
+        pass
+
+
+_interrupted = False
+
+
+def _interrupt_once(signum: int, frame: object) -> None:
+    """Ctrl-C reaches a spawned worker from the terminal and again from its parent: one interrupt,
+    so that the worker's own clean stop is not cut short by the second. (A handler, not SIG_IGN:
+    a signal already pending when the disposition changed would be reported as a race.)"""
+    global _interrupted
+    if not _interrupted:
+        _interrupted = True
+        raise KeyboardInterrupt
+
+
+def _spawned(worker: Callable, index: int, args: tuple, progress_q: mp.Queue, results_q: mp.Queue) -> None:
+    signal.signal(signal.SIGINT, _interrupt_once)
+    signal.signal(signal.SIGTERM, _interrupt_once)
+    try:
+        results_q.put((index, True, worker(*args, progress_q.put)))
+    except KeyboardInterrupt:
+        sys.exit(130)
+    except Exception as exc:  # the parent raises it: one line there, no traceback here
+        try:
+            pickle.dumps(exc)
+        except Exception:
+            exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+        results_q.put((index, False, exc))
+
+
+def spawn_map(worker: Callable, argsets: Sequence[tuple], *, procs: int, progress: Callable[[int], None],
+              on_result: Callable[[object], None]) -> None:
+    """As :func:`pool_map`, for workers that start processes of their own (a pool's daemonic workers
+    may not): one spawned process per argset, ``procs`` at a time.
+
+    Ctrl-C reaches every process of the terminal's group, ``kill`` only this one; either way each
+    running worker is interrupted once and stops as it would alone (an actor trial stops its world
+    and modules and keeps its checkpoint), then KeyboardInterrupt reaches the caller. A worker's
+    exception stops the others the same way and reaches the caller as itself."""
+    ctx = mp.get_context("spawn")
+    progress_q, results_q = ctx.Queue(), ctx.Queue()
+    todo = list(enumerate(argsets))
+    running: dict[int, mp.process.BaseProcess] = {}
+    try:
+        while todo or running:
+            while todo and len(running) < procs:
+                index, args = todo.pop(0)
+                running[index] = ctx.Process(target=_spawned, args=(worker, index, args, progress_q, results_q),
+                                             name=f"srmr-worker-{index}")
+                running[index].start()
+            _drain(progress_q, progress, 0.2)
+            ended = [k for k, p in running.items() if not p.is_alive()]  # before the results: theirs are in
+            while True:
+                try:
+                    index, ok, value = results_q.get_nowait()
+                except queue_mod.Empty:
+                    break
+                running.pop(index).join()
+                if not ok:
+                    raise value
+                on_result(value)
+            for index in (k for k in ended if k in running):
+                code = running.pop(index).exitcode
+                raise KeyboardInterrupt if code == 130 else RuntimeError(f"worker {index} ended with exit code {code}")
+        _drain(progress_q, progress, 0.0)
+    except BaseException:
+        for p in running.values():
+            if p.is_alive():
+                os.kill(p.pid, signal.SIGTERM)
+        for p in running.values():
+            p.join(120)
+            if p.is_alive():
+                p.kill()
+                p.join(5)
+        raise
 
 
 def run_trials(

@@ -1,7 +1,9 @@
 """The thesis' experiments at a tiny scale: what they write, resuming, the registry, the command line."""
 
+import contextlib
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -347,6 +349,49 @@ def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_pat
     assert not list(out.rglob(".*.tmp"))
     plan = plan_experiment("stuck-table", out=out, scale="quick", trials=1)
     assert len(plan.done) == session["trials_run"] and len(plan.pending) == 18 - session["trials_run"]
+
+
+@pytest.mark.procs
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize("ctrl_c", [False, True], ids=["kill", "ctrl-c"])
+def test_zenoh_trials_run_two_at_once_and_stop_together_keeping_their_checkpoints(tmp_path, ctrl_c):
+    """``--actor-trials 2``: two trials over Zenoh learn at once; ``kill`` (the parent alone) or Ctrl-C
+    (the whole group) stops both, each keeps its checkpoint, and no process of the run is left."""
+    out = tmp_path / "aa"
+    p = subprocess.Popen([sys.executable, "-m", "tools.cli", "experiment", "async-agreement", "--scale", "quick",
+                          "--trials", "1", "--actor-trials", "2", "--quiet", "--out", str(out)],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    runs = [out / key / "trial-000-run" for key in ("zenoh", "zenoh-delay")]
+    try:
+        deadline = time.monotonic() + 240
+        while not all((r / "checkpoints").is_dir() for r in runs) and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.2)
+        assert p.poll() is None, p.stderr.read()
+        if ctrl_c:
+            os.killpg(p.pid, signal.SIGINT)
+        else:
+            p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(p.pid, 0)  # some process of the run is still there
+            except ProcessLookupError:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("processes of the interrupted experiment are still running")
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130 and err.strip().splitlines()[-1] == "srmr experiment: interrupted", err
+    assert "Traceback" not in err, err
+    assert json.loads((out / "sessions.json").read_text())[-1]["actor_trials"] == 2
+    for r in runs:
+        assert json.loads((r / "world.json").read_text())["stop_reason"] == "interrupted"
+        assert list((r / "checkpoints").glob("world-*.json")) and not list(r.rglob(".*.tmp"))
+    plan = plan_experiment("async-agreement", out=out, scale="quick", trials=1)
+    assert sorted(t.condition.key for t in plan.pending) == ["zenoh", "zenoh-delay", "zenoh-loss"]
 
 
 @pytest.mark.procs

@@ -18,7 +18,7 @@ __all__ = ["experiment", "register"]
 
 def experiment(name: str, *, scale: str = "quick", trials: int | None = None, out: str | None = None,
                procs: int | None = None, seed: int = 0, alpha: float | None = None, report_only: bool = False,
-               retest_steps: list[int] | None = None, quiet: bool = False) -> int:
+               retest_steps: list[int] | None = None, quiet: bool = False, actor_trials: int = 1) -> int:
     """Plan, run what is not finished yet (unless ``report_only``), and write the report; return 0.
 
     With ``retest_steps`` nothing learns: the finished trials' stored policies are tested again at
@@ -28,6 +28,8 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
     from srmr_actors.experiments import plan_experiment, retest, run_experiment, write_report
     from srmr_actors.experiments.base import counted
 
+    if actor_trials < 1:
+        raise ValueError(f"--actor-trials {actor_trials}: need at least 1")
     out = out or f"results/experiments/{name}-{scale}"
     plan = plan_experiment(name, out=out, scale=scale, trials=trials, seed=seed, alpha=alpha)
     # a report alone only reads what a running sitting writes; anything else holds the directory
@@ -59,7 +61,8 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
 
             try:
                 with bar:
-                    run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished)
+                    run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished,
+                                   actor_trials=actor_trials)
             except KeyboardInterrupt:
                 print(f"{counted(kept[0], 'trial is', 'trials are')} finished and kept in {plan.out}/; "
                       "the same command resumes", file=sys.stderr)
@@ -75,7 +78,7 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
 def _experiment(args: argparse.Namespace) -> int:
     return experiment(args.name, scale=args.scale, trials=args.trials, out=args.out, procs=args.procs,
                       seed=args.seed, alpha=args.alpha, report_only=args.report_only, retest_steps=args.retest,
-                      quiet=args.quiet)
+                      quiet=args.quiet, actor_trials=args.actor_trials)
 
 
 def _horizons(text: str) -> list[int]:
@@ -101,6 +104,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=None, help="trials per condition (default: the scale's)")
     p.add_argument("--out", default=None, help="results directory (default: results/experiments/NAME-SCALE)")
     p.add_argument("--procs", type=int, default=None, help="processes (default: one per core)")
+    p.add_argument("--actor-trials", type=int, default=1, metavar="N",
+                   help="trials over Zenoh run at once, each with a world and module processes of its own "
+                        "(default: 1)")
     add_flags(p, ("alpha", "seed"))
     p.add_argument("--report-only", action="store_true", help="run nothing; report the finished trials")
     p.add_argument("--retest", type=_horizons, default=None, metavar="T[,T...]",

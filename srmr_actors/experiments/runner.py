@@ -36,7 +36,7 @@ from ..files import column_sum, read_csv_rows, write_atomic, write_csv, write_js
 from ..launcher import learn_over_zenoh
 from ..policy import load_policy, save_policy
 from ..provenance import code_version
-from ..trials import pool_map
+from ..trials import pool_map, spawn_map
 from .base import (
     RECORD_VERSION,
     SCALES,
@@ -305,11 +305,14 @@ def wall_time(out: str | Path) -> float:
 
 
 def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[int], None] | None = None,
-                   on_trial: Callable[[TrialRecord], None] | None = None) -> list[TrialRecord]:
-    """Run the plan's pending trials, ``procs`` processes at a time (default: one per core).
+                   on_trial: Callable[[TrialRecord], None] | None = None, actor_trials: int = 1) -> list[TrialRecord]:
+    """Run the plan's pending trials, ``procs`` processes at a time (default: one per core), then its
+    actor trials, ``actor_trials`` at a time (each a world and module processes of its own).
 
     Every trial writes its own files as it finishes, so an interrupted run loses only the trials
     under way; the session (its wall time) is recorded in ``sessions.json`` even then."""
+    if actor_trials < 1:
+        raise ValueError(f"actor trials {actor_trials}: need at least 1")
     pending = [t for t in plan.pending if not _on_actors(t)]
     on_actors = [t for t in plan.pending if _on_actors(t)]  # they start processes: not inside a pool worker
     out = plan.out
@@ -329,7 +332,8 @@ def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[
         sessions = _sessions(out)[:slot]
         sessions.append({"started": started.isoformat(timespec="seconds"),
                          "elapsed_s": round(time.perf_counter() - clock, 1), "procs": procs,
-                         "trials_run": len(finished), "trials_pending_at_start": n_pending, "running": running,
+                         "actor_trials": actor_trials, "trials_run": len(finished),
+                         "trials_pending_at_start": n_pending, "running": running,
                          "cpu_count": os.cpu_count(), "machine": platform.platform(), "processor": _processor()})
         write_json(out / "sessions.json", sessions)
 
@@ -346,8 +350,11 @@ def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[
                 done(run_trial(t, out, progress=notify))
         elif pending:
             pool_map(_worker, [(t, str(out)) for t in pending], procs=procs, progress=notify, on_result=done)
-        for t in on_actors:
-            done(run_trial(t, out, progress=notify))
+        if actor_trials > 1 and len(on_actors) > 1:
+            spawn_map(_worker, [(t, str(out)) for t in on_actors], procs=actor_trials, progress=notify, on_result=done)
+        else:
+            for t in on_actors:
+                done(run_trial(t, out, progress=notify))
     finally:
         session(running=False)
     return finished
