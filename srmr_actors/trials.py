@@ -41,6 +41,16 @@ def _call(worker: Callable, args: tuple):
     return worker(*args, _report)
 
 
+def _drain(progress_q: mp.Queue, progress: Callable[[int], None], wait: float) -> None:
+    """Pass on what the workers reported: the first count within ``wait`` seconds, the rest at once."""
+    try:
+        progress(progress_q.get(timeout=wait))
+        while True:
+            progress(progress_q.get_nowait())
+    except queue_mod.Empty:
+        pass
+
+
 def pool_map(worker: Callable, argsets: Sequence[tuple], *, procs: int, progress: Callable[[int], None],
              on_result: Callable[[object], None]) -> None:
     """Run worker(*args, report) for each argset in ``procs`` spawned processes; what they ``report(n)``
@@ -53,27 +63,11 @@ def pool_map(worker: Callable, argsets: Sequence[tuple], *, procs: int, progress
     with ctx.Pool(max(1, min(procs, len(argsets))), initializer=_start_worker, initargs=(progress_q,)) as pool:
         pending = [pool.apply_async(_call, (worker, args)) for args in argsets]
         while pending:
-            try:
-                progress(progress_q.get(timeout=0.2))
-            except queue_mod.Empty:
-                pass
+            _drain(progress_q, progress, 0.2)
             for job in [j for j in pending if j.ready()]:
                 pending.remove(job)
                 on_result(job.get())
-        while True:
-            try:
-                progress(progress_q.get(timeout=0.05))
-            except queue_mod.Empty:
-                break
-
-
-def _drain(progress_q: mp.Queue, progress: Callable[[int], None], wait: float) -> None:
-    try:
-        progress(progress_q.get(timeout=wait))
-        while True:
-            progress(progress_q.get_nowait())
-    except queue_mod.Empty:
-        pass
+        _drain(progress_q, progress, 0.05)
 
 
 _interrupted = False
