@@ -485,3 +485,5 @@ def test_the_wall_time_line_names_the_machines_its_sessions_ran_on_and_never_gue
     amd = {**intel, "processor": "AMD"}
     assert _timing([intel, amd], records).startswith("Wall time on 2 cores, AMD; 2 cores, Intel: 3 min 20 s over 2")
     assert _timing([], records).startswith("Wall time (machine not recorded): no session recorded")
+    assert "at once" not in _timing([intel, amd], records)  # sessions from before --actor-trials ran one
+    assert "1 process, Zenoh trials 1 or 2 at once;" in _timing([intel, {**amd, "actor_trials": 2}], records)

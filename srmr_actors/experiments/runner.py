@@ -433,6 +433,9 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
         notes.append("the last is still running")
     running = f" ({'; '.join(notes)})" if notes else ""
     workers = f"{procs} process{'' if procs == '1' else 'es'}"  # "1", or the counts of several sessions: "1, 2"
+    at_once = sorted({x.get("actor_trials", 1) for x in sessions})
+    if max(at_once, default=1) > 1:  # a trial's wall time is its own, under what ran beside it
+        workers += f", Zenoh trials {' or '.join(map(str, at_once))} at once"
     recorded = (f"{_hms(wall)} over {len(sessions)} recorded session(s){running}, {workers}" if sessions
                 else "no session recorded (one is under way, or ran with an older runner)")
     return (f"Wall time {where}: {recorded}; the finished "
