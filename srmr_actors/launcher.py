@@ -26,6 +26,7 @@ import numpy as np
 
 from .config import RunConfig
 from .options import ActorOptions
+from .parent_watch import stop_with_parent
 
 __all__ = ["ActorRun", "RunFailed", "run_actors", "collect", "check_before_launch", "serve_world_files", "host_modules_files", "split_ids", "world_process", "modules_process", "merge_parts",
            "agreement_history", "learn_over_zenoh"]
@@ -58,6 +59,7 @@ def _as_child(part: str, out: str, body: Callable[[], None]) -> None:
     unexpected one below it, for the record) and exit status 1, never a traceback on the terminal;
     its log is out/<part>.log."""
     _quiet_interrupts()
+    stop_with_parent()
     try:  # warnings (a module went away, the first reject of a kind) go to out/<part>.log, not the terminal
         handler: logging.Handler = logging.FileHandler(Path(out, f"{part}.log"), delay=True)
     except OSError:

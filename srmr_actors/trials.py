@@ -14,6 +14,7 @@ import numpy as np
 
 from .config import RunConfig
 from .engine import TrainResult, train
+from .parent_watch import stop_with_parent
 
 __all__ = ["run_trials", "pool_map", "spawn_map"]
 
@@ -86,6 +87,7 @@ def _interrupt_once(signum: int, frame: object) -> None:
 def _spawned(worker: Callable, index: int, args: tuple, progress_q: mp.Queue, results_q: mp.Queue) -> None:
     signal.signal(signal.SIGINT, _interrupt_once)
     signal.signal(signal.SIGTERM, _interrupt_once)
+    stop_with_parent()
     try:
         results_q.put((index, True, worker(*args, progress_q.put)))
     except KeyboardInterrupt:

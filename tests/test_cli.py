@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from processes import in_group, wait_gone
+
 from tools import cli
 
 pytestmark = pytest.mark.procs  # every test here starts processes or Zenoh sessions
@@ -98,6 +100,29 @@ def test_ctrl_c_while_a_command_starts_is_one_line_too(monkeypatch, capsys):
     monkeypatch.setattr(cli, "build_parser", interrupted)
     assert cli.main(["learn"]) == 130
     assert capsys.readouterr().err == "srmr: interrupted\n"
+
+
+def test_a_run_whose_command_is_killed_outright_stops_its_world_and_modules_too(tmp_path):
+    """SIGKILL (or a crash) of ``srmr run`` itself: its world and module processes stop as if
+    interrupted, keeping what they learned, instead of learning on with nobody to collect it."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*SRMR, "run", "--episodes", "100000", "--checkpoint-every", "2", "--out", str(out),
+                             "--quiet"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "checkpoints").is_dir() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+        assert proc.poll() is None and len(in_group(proc.pid)) >= 4  # the command, its world and modules
+        proc.kill()
+        proc.wait(10)
+        left = wait_gone(lambda: in_group(proc.pid), 60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert not left, f"processes {left} of the killed run are still running"
+    assert json.loads((out / "world.json").read_text())["stop_reason"] == "interrupted"
+    assert len((out / "metrics.csv").read_text().splitlines()) >= 3
 
 
 def test_kill_while_a_command_starts_is_one_line_too():

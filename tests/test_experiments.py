@@ -39,6 +39,8 @@ from srmr_actors.policy import load_policy
 from srmr_actors.provenance import code_version
 from world.gait import preference_order
 
+from processes import in_group, wait_gone
+
 ROOT = Path(__file__).resolve().parents[1]
 CONDITIONS = {"stuck-table": 18, "scaffolding": 16, "aspect-ratio": 10}
 RECORD_KEYS = {"n_stuck", "stuck", "displacement", "displacement_mean", "last_1000_mean", "curve_episode",
@@ -372,15 +374,7 @@ def test_zenoh_trials_run_two_at_once_and_stop_together_keeping_their_checkpoint
         else:
             p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=120)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            try:
-                os.killpg(p.pid, 0)  # some process of the run is still there
-            except ProcessLookupError:
-                break
-            time.sleep(0.2)
-        else:
-            pytest.fail("processes of the interrupted experiment are still running")
+        assert not wait_gone(lambda: in_group(p.pid), 30), "processes of the interrupted experiment are still running"
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(p.pid, signal.SIGKILL)

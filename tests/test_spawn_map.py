@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
+from processes import alive, wait_gone
 from srmr_actors.trials import spawn_map
 
 pytestmark = pytest.mark.procs
@@ -15,6 +20,11 @@ def square_after(seconds: float, x: int, report) -> int:
     report(x)
     time.sleep(seconds)
     return x * x
+
+
+def pid_then_sleep(seconds: float, report) -> None:
+    report(os.getpid())
+    time.sleep(seconds)
 
 
 def fail_after(seconds: float, message: str, report) -> None:
@@ -38,3 +48,25 @@ def test_a_failing_worker_stops_the_others_and_reaches_the_caller_as_itself():
         spawn_map(fail_after, [(0.5, "bad trial"), (60.0, "")], procs=2, progress=lambda n: None,
                   on_result=lambda r: None)
     assert time.monotonic() - start < 30  # the sleeping worker was interrupted, not waited out
+
+
+def test_a_worker_whose_parent_is_killed_outright_stops():
+    """Nobody would collect its result, and a later sitting would run the same trial beside it."""
+    here = Path(__file__).parent
+    script = (f"import sys; sys.path.insert(0, {str(here)!r})\n"
+              "from test_spawn_map import pid_then_sleep\n"
+              "from srmr_actors.trials import spawn_map\n"
+              "spawn_map(pid_then_sleep, [(120.0,)], procs=1, progress=lambda pid: print(pid, flush=True),\n"
+              "          on_result=print)\n")
+    parent = subprocess.Popen([sys.executable, "-c", script], cwd=here.parent, stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(parent.stdout.readline())
+        assert alive([worker])
+        parent.kill()
+        parent.wait(10)
+        left = wait_gone(lambda: alive([worker]), 30)
+    finally:
+        parent.kill()
+    if left:
+        os.kill(worker, 9)
+    assert not left, "the worker outlived its parent"

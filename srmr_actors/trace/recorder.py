@@ -18,6 +18,7 @@ from pathlib import Path
 
 from srmr_actors.network import session_config
 from srmr_actors.options import ActorOptions
+from srmr_actors.parent_watch import stop_with_parent
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus, Inbox, Received
 
@@ -137,6 +138,7 @@ def recorder_process(path: str, opts_json: str, listen: str, config_json: str, t
     cancels the recording, which still closes the file properly.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    stop_with_parent()
 
     async def main() -> None:
         asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)  # type: ignore[union-attr]

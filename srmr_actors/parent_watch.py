@@ -1,0 +1,25 @@
+"""A spawned child whose parent dies stops as if told to (SIGTERM): otherwise it learns on with
+nobody to collect its results, and a later sitting would write into the same directory beside it."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import threading
+from multiprocessing.connection import wait
+
+__all__ = ["stop_with_parent"]
+
+
+def stop_with_parent() -> None:
+    """Send this process SIGTERM once its multiprocessing parent has gone, however it went (even SIGKILL)."""
+    parent = mp.parent_process()
+    if parent is None or parent.sentinel is None:
+        return
+
+    def watch() -> None:
+        wait([parent.sentinel])  # readable once the parent's end of the pipe is closed: it has exited
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="srmr-parent-watch", daemon=True).start()

@@ -1,0 +1,34 @@
+"""Which processes are still alive (zombies waiting for a reaper do not count), for tests that stop runs."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+
+def _stat(pid: int) -> tuple[str, int] | None:
+    """(state, process group) of a process, None once it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text.rsplit(")", 1)[1].split()  # after "pid (comm)", which may hold spaces
+    return fields[0], int(fields[2])
+
+
+def alive(pids: list[int]) -> list[int]:
+    return [p for p in pids if (s := _stat(p)) is not None and s[0] != "Z"]
+
+
+def in_group(pgid: int) -> list[int]:
+    """The live processes of a process group."""
+    pids = [int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()]
+    return [p for p in alive(pids) if (s := _stat(p)) is not None and s[1] == pgid]
+
+
+def wait_gone(find, timeout: float) -> list[int]:
+    """Poll ``find()`` (live pids) until it is empty or ``timeout`` passes; what is left."""
+    deadline = time.monotonic() + timeout
+    while (left := find()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return left
