@@ -31,6 +31,7 @@ def _start_worker(progress_q: mp.Queue) -> None:
     and print a traceback of its own."""
     global _progress_q
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    stop_with_parent()  # its trial's record is written atomically: one cut short leaves nothing behind
     _progress_q = progress_q
 
 
