@@ -366,7 +366,9 @@ def test_zenoh_trials_run_two_at_once_and_stop_together_keeping_their_checkpoint
     runs = [out / key / "trial-000-run" for key in ("zenoh", "zenoh-delay")]
     try:
         deadline = time.monotonic() + 240
-        while not all((r / "checkpoints").is_dir() for r in runs) and time.monotonic() < deadline and p.poll() is None:
+        # both learning: each world has checkpointed (a module process may write its checkpoint first)
+        while not all(list(r.glob("checkpoints/world-*.json")) for r in runs) and time.monotonic() < deadline \
+                and p.poll() is None:
             time.sleep(0.2)
         assert p.poll() is None, p.stderr.read()
         if ctrl_c:
