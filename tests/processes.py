@@ -16,14 +16,14 @@ def _stat(pid: int) -> tuple[str, int] | None:
     return fields[0], int(fields[2])
 
 
-def alive(pids: list[int]) -> list[int]:
-    return [p for p in pids if (s := _stat(p)) is not None and s[0] != "Z"]
+def alive(pids: list[int], group: int | None = None) -> list[int]:
+    """Those of ``pids`` still alive (and in process group ``group``, when given)."""
+    return [p for p in pids if (s := _stat(p)) is not None and s[0] != "Z" and group in (None, s[1])]
 
 
 def in_group(pgid: int) -> list[int]:
     """The live processes of a process group."""
-    pids = [int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()]
-    return [p for p in alive(pids) if (s := _stat(p)) is not None and s[1] == pgid]
+    return alive([int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()], pgid)
 
 
 def wait_gone(find, timeout: float) -> list[int]:
