@@ -328,6 +328,21 @@ def test_srmr_experiment_runs_over_processes_resumes_and_reports(tmp_path):
     assert p.returncode == 2 and "trials 0" in p.stderr
 
 
+@pytest.mark.parametrize("existing", [False, True], ids=["new-directory", "existing-results"])
+def test_actor_trials_below_one_is_refused_before_the_results_directory_is_touched(tmp_path, existing):
+    out = tmp_path / "aa"
+    if existing:
+        out.mkdir()
+        (out / "sessions.json").write_text("[]\n")
+    before = sorted((q.relative_to(tmp_path), q.stat().st_mtime_ns) for q in tmp_path.rglob("*"))
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "experiment", "async-agreement", "--scale", "tiny",
+                        "--actor-trials", "0", "--out", str(out)],
+                       check=False, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == ["srmr experiment: error: --actor-trials 0: need at least 1"]
+    assert sorted((q.relative_to(tmp_path), q.stat().st_mtime_ns) for q in tmp_path.rglob("*")) == before
+
+
 @pytest.mark.procs
 @pytest.mark.parametrize(("procs", "sig"), [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)])
 def test_an_interrupted_experiment_stops_cleanly_and_records_its_session(tmp_path, procs, sig):
