@@ -475,7 +475,7 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
     trials, blocks = (t.splitlines() for t in section.split("\n\n") if t.startswith("| "))
     rows = [line for line in trials if "---" not in line][1:]
     assert rows == [f"| Zenoh, async push-sum, snapshot, no shim | 0 | 25 of 40 | {rewards.mean():.2f} "
-                    f"| 0 min 12 s | 2.0 |"]  # only the trial whose run directory is there
+                    f"| 0 min 12 s | 2.0 | 0 min 08 s |"]  # only the trial whose run directory is there; 15 left at 2/s
     assert blocks[0] == "| episodes | Zenoh, async push-sum, snapshot, no shim, so far |"
     assert blocks[2:] == [f"| {4 * k + 1}–{4 * k + 4} | {rewards[4 * k:4 * k + 4].mean():.2f} |" for k in range(6)] + [
         f"| 25 | {rewards[24]:.2f} |"]  # the last block ends with the trial so far

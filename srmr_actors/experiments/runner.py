@@ -470,12 +470,15 @@ def _under_way(plan: Plan) -> list[UnderWay]:
 def _under_way_lines(plan: Plan, records: Mapping[str, list[TrialRecord]], under_way: list[UnderWay]) -> list[str]:
     lines = ["## Under way", "",
              "Actor trials cut short or still running (the same command goes on from their checkpoints):", "",
-             "| condition | trial | episodes so far | reward, last 1,000 episodes so far | wall time so far | episodes / s |",
-             "|---|---|---|---|---|---|"]
+             "| condition | trial | episodes so far | reward, last 1,000 episodes so far | wall time so far | episodes / s "
+             "| left at that rate |",
+             "|---|---|---|---|---|---|---|"]
     for u in under_way:
         tail = u.rewards[-min(1000, len(u.rewards)):].mean()
+        rate = len(u.rewards) / u.wall_s
+        left = (u.trial.config.episodes - len(u.rewards)) / rate
         lines.append(f"| {u.trial.condition.label} | {u.trial.index} | {len(u.rewards):,} of "
-                     f"{u.trial.config.episodes:,} | {tail:.2f} | {_hms(u.wall_s)} | {len(u.rewards) / u.wall_s:.1f} |")
+                     f"{u.trial.config.episodes:,} | {tail:.2f} | {_hms(u.wall_s)} | {rate:.1f} | {_hms(left)} |")
     return [*lines, "", *_under_way_blocks(plan, records, under_way), "Their curves so far are in the last figure below.", ""]
 
 
