@@ -1,10 +1,11 @@
 """zenoh_config: peer mode, no multicast, one-hop gossip, explicit TCP endpoints only."""
 
 import json
+import socket
 
 import pytest
 
-from srmr_actors.transport.config import DEFAULT_LISTEN, free_port, zenoh_config
+from srmr_actors.transport.config import DEFAULT_LISTEN, ephemeral_range, free_port, zenoh_config
 
 
 def _get(config: object, key: str) -> object:
@@ -48,6 +49,15 @@ def test_a_bare_str_is_not_a_list_of_endpoints() -> None:
         zenoh_config(connect="tcp/127.0.0.1:7447")
 
 
-def test_free_port() -> None:
-    port = free_port()
-    assert isinstance(port, int) and 1024 <= port <= 65535
+def test_free_port_lies_below_the_ephemeral_range_that_outgoing_connections_take_from(tmp_path) -> None:
+    low, high = ephemeral_range() or (32768, 60999)
+    ports = {free_port() for _ in range(20)}
+    assert all(10_000 <= p < low for p in ports) and len(ports) > 1  # random, not one fixed port
+    for port in ports:  # free: a listener can bind it
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", port))
+    assert 1024 <= free_port(ephemeral=(5000, 65535)) <= 65535  # no room below the range: the kernel's pick
+    text = tmp_path / "range"
+    text.write_text("40000\t50000\n")
+    assert ephemeral_range(text) == (40000, 50000)
+    assert ephemeral_range(tmp_path / "absent") is None

@@ -7,6 +7,7 @@ import errno
 import ipaddress
 import json
 import logging
+import random
 import re
 import socket
 from collections.abc import Callable, Mapping, Sequence
@@ -16,8 +17,8 @@ from typing import Any
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "free_port", "listen_refusal", "on_network_thread",
-           "zenoh_config"]
+__all__ = ["DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "ephemeral_range", "free_port", "listen_refusal",
+           "on_network_thread", "zenoh_config"]
 
 log = logging.getLogger("srmr.transport")
 
@@ -194,8 +195,45 @@ def on_network_thread(callback: Callable[[Any], Any]) -> zenoh.handlers.Callback
     return zenoh.handlers.Callback(callback, indirect=False)
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago (another process may still take it)."""
+_LOWEST_PICKED = 10_000
+"""Ports below this are left to services that listen on fixed ports."""
+
+
+def ephemeral_range(path: str | Path = "/proc/sys/net/ipv4/ip_local_port_range") -> tuple[int, int] | None:
+    """The ports the kernel hands out as source ports of outgoing connections (Linux), else None."""
+    try:
+        low, high = (int(w) for w in Path(path).read_text().split())
+    except (OSError, ValueError):
+        return None
+    return low, high
+
+
+def _bindable(port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port(ephemeral: tuple[int, int] | None = None) -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago, chosen at random below the kernel's
+    ephemeral range when there is room.
+
+    A port is picked some time before the process that listens on it binds it. A port from the
+    kernel's own choice (bind to 0) lies in the ephemeral range, where any outgoing connection of
+    the machine may take it as its source port in the meantime; one of the module processes of a
+    run then failed with "Address already in use". Below that range only a process binding that
+    very port explicitly can take it. ``ephemeral``: the range (default: the kernel's).
+    """
+    low, _ = ephemeral or ephemeral_range() or (0, 0)
+    if low - _LOWEST_PICKED >= 1000:
+        pick = random.SystemRandom()
+        for _ in range(200):
+            port = pick.randrange(_LOWEST_PICKED, low)
+            if _bindable(port):
+                return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:  # no room below it: the kernel's choice
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
