@@ -50,7 +50,7 @@ def test_a_bare_str_is_not_a_list_of_endpoints() -> None:
 
 
 def test_free_port_lies_below_the_ephemeral_range_that_outgoing_connections_take_from(tmp_path) -> None:
-    low, high = ephemeral_range() or (32768, 60999)
+    low = (ephemeral_range() or (32768, 60999))[0]
     ports = {free_port() for _ in range(20)}
     assert all(10_000 <= p < low for p in ports) and len(ports) > 1  # random, not one fixed port
     for port in ports:  # free: a listener can bind it

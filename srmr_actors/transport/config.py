@@ -208,13 +208,14 @@ def ephemeral_range(path: str | Path = "/proc/sys/net/ipv4/ip_local_port_range")
     return low, high
 
 
-def _bindable(port: int) -> bool:
+def _bound(port: int) -> int | None:
+    """The port a listener could bind, found by binding it a moment (0: the kernel picks); None if taken."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         try:
             sock.bind(("127.0.0.1", port))
         except OSError:
-            return False
-    return True
+            return None
+        return int(sock.getsockname()[1])
 
 
 def free_port(ephemeral: tuple[int, int] | None = None) -> int:
@@ -231,9 +232,10 @@ def free_port(ephemeral: tuple[int, int] | None = None) -> int:
     if low - _LOWEST_PICKED >= 1000:
         pick = random.SystemRandom()
         for _ in range(200):
-            port = pick.randrange(_LOWEST_PICKED, low)
-            if _bindable(port):
+            port = _bound(pick.randrange(_LOWEST_PICKED, low))
+            if port is not None:
                 return port
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:  # no room below it: the kernel's choice
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+    port = _bound(0)  # no room below the range: the kernel's choice
+    if port is None:
+        raise OSError("no free TCP port on 127.0.0.1")
+    return port
