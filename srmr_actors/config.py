@@ -12,7 +12,7 @@ from world.observation import n_observations
 
 from .agreement import ALGORITHMS
 
-__all__ = ["RunConfig", "complete_stored", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS",
+__all__ = ["RunConfig", "complete_stored", "same_setup", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS",
            "IN_PROCESS_ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
@@ -32,6 +32,17 @@ _BEFORE_FIELD = {"theta_rounds": 0}
 def complete_stored(data: dict) -> dict:
     """A config stored before some field existed, with that field set to what such runs did."""
     return {**_BEFORE_FIELD, **data}
+
+
+def same_setup(stored: dict, wanted: dict) -> bool:
+    """Equal setups (dicts with a ``config`` entry), their configs compared as RunConfig: one stored
+    before a field existed still matches a config that leaves that field at its default."""
+    try:
+        same = RunConfig.from_dict(stored["config"]) == RunConfig.from_dict(wanted["config"])
+    except (KeyError, TypeError, ValueError):
+        return False
+    return same and {k: v for k, v in stored.items() if k != "config"} == \
+        {k: v for k, v in wanted.items() if k != "config"}
 
 
 @dataclass(frozen=True)

@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig
+from .config import RunConfig, same_setup
 from .options import ActorOptions
 from .parent_watch import stop_with_parent
 
 __all__ = ["ActorRun", "RunFailed", "run_actors", "collect", "check_before_launch", "serve_world_files", "host_modules_files", "split_ids", "world_process", "modules_process", "merge_parts",
-           "agreement_history", "learn_over_zenoh"]
+           "agreement_history", "learn_over_zenoh", "resumable_episodes"]
 
 log = logging.getLogger("srmr.launcher")
 
@@ -158,15 +158,17 @@ def world_process(cfg_json: str, opts_json: str, out: str, agree_values: list[fl
 
 
 def host_modules_files(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: str | Path,
-                       secret: str | None = None, resume: tuple[Path, int] | None = None) -> str:
-    """Host module actors ``ids`` until the world stops; returns the world's reason or raises RunFailed."""
+                       secret: str | None = None, resume: tuple[Path, int] | None = None,
+                       on_joined: Callable[[], None] | None = None) -> str:
+    """Host module actors ``ids`` until the world stops; returns the world's reason or raises RunFailed.
+    ``on_joined`` is called once they have all joined the run."""
     from .module_actor import JoinRefused, host_modules
 
     name = f"modules {ids[0]}-{ids[-1]}" if len(ids) > 1 else f"module {ids[0]}"
 
     async def main() -> str:
         _stop_on_sigterm(asyncio.get_running_loop(), asyncio.current_task())
-        return await host_modules(cfg, opts, ids, Path(out), secret, resume)
+        return await host_modules(cfg, opts, ids, Path(out), secret, resume, on_joined)
 
     try:
         return asyncio.run(main())
@@ -179,11 +181,12 @@ def host_modules_files(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
 
 
 def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str, secret: str | None = None,
-                    resume: tuple[Path, int] | None = None) -> None:
-    """Process entry: module actors ``ids``; exit status 1 (and out/modules-ID.error) unless the run finished."""
+                    resume: tuple[Path, int] | None = None, joined=None) -> None:
+    """Process entry: module actors ``ids``; exit status 1 (and out/modules-ID.error) unless the run
+    finished. ``joined`` (a multiprocessing Event) is set once its modules have joined the run."""
     def body() -> None:
         reason = host_modules_files(RunConfig.from_dict(json.loads(cfg_json)), ActorOptions(**json.loads(opts_json)),
-                                    ids, out, secret, resume)
+                                    ids, out, secret, resume, None if joined is None else joined.set)
         if reason not in ("finished", "interrupted"):
             raise RunFailed(f"modules {ids[0]}-{ids[-1]}: {reason}")
 
@@ -311,10 +314,11 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
 
         trace_listen = f"tcp/127.0.0.1:{free_port()}"
     mods_opts = opts if trace_listen is None else opts.replace(endpoint=trace_listen)
+    joined = [ctx.Event() for _ in blocks]
     mods = [ctx.Process(target=modules_process, name=f"srmr-modules-{ids[0]}",
                         args=(cfg_json, mods_json, ids, str(out), secret,
-                              None if resume is None else (resume.modules[ids[0]], resume.episode)))
-            for ids, mods_json in zip(blocks, _mesh(mods_opts, len(blocks)))]
+                              None if resume is None else (resume.modules[ids[0]], resume.episode), event))
+            for ids, mods_json, event in zip(blocks, _mesh(mods_opts, len(blocks)), joined)]
     t0 = time.perf_counter()
     world.start()
     # -- trace (docs/DESIGN.md §6): the recorder reaches the world, then the modules bootstrap through it --
@@ -335,13 +339,12 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     procs = [world, *mods]
     interrupted = False
     killed: dict = {}
+    unjoined = None
     try:
-        asyncio.run(_supervise(opts, world, mods, on_end, kill_after, killed, secret))
+        unjoined = asyncio.run(_supervise(opts, world, mods, joined, on_end, kill_after, killed, secret))
     except KeyboardInterrupt:
         interrupted = True
-        for p in procs:
-            if p.is_alive():
-                os.kill(p.pid, signal.SIGTERM)
+        _terminate(procs)
     finally:
         deadline = time.monotonic() + 20
         for p in procs:
@@ -356,7 +359,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
             recorder.stop()
     seconds = time.perf_counter() - t0
     world_info = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
-    failure = _failure(out, world, dict(zip([b[0] for b in blocks], mods)), blocks, world_info)
+    failure = _failure(out, world, mods, blocks, world_info, unjoined)
     result = collect(cfg, out, seconds, killed, failure)
     if interrupted:
         raise KeyboardInterrupt
@@ -375,8 +378,12 @@ def _mesh(opts: ActorOptions, procs: int) -> list[str]:
     return [opts.replace(listen=listens[k], peers=tuple(listens[:k])).to_json() for k in range(procs)]
 
 
-async def _supervise(opts, world, mods, on_end, kill_after, killed: dict, secret: str | None) -> None:
-    """Until the world process ends: progress from its control key, and the fault tests' kill."""
+async def _supervise(opts, world, mods, joined, on_end, kill_after, killed: dict, secret: str | None) -> int | None:
+    """Until the world process ends: progress from its control key, and the fault tests' kill.
+
+    A module process that ends before its modules joined the run (its listen port taken, say) stops
+    the run at once, rather than leaving the world to wait out its startup timeout; its index is
+    returned. Once joined, a process that dies is the world's to notice (``--on-death``)."""
     stop = asyncio.Event()
 
     def ended(ep: int, reward: float) -> None:
@@ -391,11 +398,25 @@ async def _supervise(opts, world, mods, on_end, kill_after, killed: dict, secret
         if on_end is not None or kill_after is not None else None
     try:
         while world.is_alive():
+            unjoined = next((k for k, p in enumerate(mods) if not p.is_alive() and not joined[k].is_set()), None)
+            if unjoined is not None:
+                _terminate([world, *mods])
+                return unjoined
             await asyncio.sleep(0.05)
+        # the world is gone: a process still waiting to join it never will
+        _terminate([p for k, p in enumerate(mods) if not joined[k].is_set()])
+        return None
     finally:
         stop.set()
         if watcher is not None:
             await asyncio.gather(watcher, return_exceptions=True)
+
+
+def _terminate(procs) -> None:
+    """SIGTERM: each saves what it has and exits."""
+    for p in procs:
+        if p.is_alive():
+            os.kill(p.pid, signal.SIGTERM)
 
 
 def _died(proc) -> str:
@@ -405,10 +426,16 @@ def _died(proc) -> str:
     return f"exit status {code}"
 
 
-def _failure(out: Path, world, mods: dict[int, object], blocks: list[list[int]], world_info: dict) -> str:
-    """The first thing that went wrong, in one line: the world's error, else a module process's."""
+def _failure(out: Path, world, mods: list, blocks: list[list[int]], world_info: dict, unjoined: int | None) -> str:
+    """The first thing that went wrong, in one line: the error of a module process that ended before
+    it joined (the world was stopped for it), else the world's, else a module process's."""
     def first_line(path: Path) -> str:
         return path.read_text().splitlines()[0] if path.exists() and path.read_text().strip() else ""
+
+    if unjoined is not None:
+        ids = blocks[unjoined]
+        return first_line(out / f"modules-{ids[0]:05d}.error") or \
+            f"modules {ids[0]}-{ids[-1]} ended ({_died(mods[unjoined])}) before they joined the run"
 
     world_error = first_line(out / "world.error")
     if world_error:
@@ -416,8 +443,7 @@ def _failure(out: Path, world, mods: dict[int, object], blocks: list[list[int]],
     if world.exitcode != 0:
         done = world_info.get("episodes_done", 0)
         return f"the world service died ({_died(world)}) after {done} episodes"
-    for ids in blocks:
-        proc = mods[ids[0]]
+    for ids, proc in zip(blocks, mods):
         line = first_line(out / f"modules-{ids[0]:05d}.error")
         if line:
             return line
@@ -474,7 +500,8 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
 
     The run checkpoints as ``srmr run`` does, so a trial cut short goes on from its newest checkpoint
     when it is run again with the same setup (``trial.json`` in ``out`` says which); the result's
-    ``world["resumed_s"]`` is then the wall time of the earlier sittings' episodes (from metrics.csv)."""
+    ``world`` then holds ``resumed_from_episode`` and ``resumed_s`` (the wall time of the
+    earlier sittings' episodes, from metrics.csv). ``progress`` counts only this sitting's episodes."""
     from .files import column_sum, read_csv_rows, write_json
     from .resume import resume_point
 
@@ -483,7 +510,7 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
     opts = ActorOptions.private(procs=procs, delay=delay, loss=loss)
     point, earlier = None, 0.0
     if (out / "trial.json").exists():
-        if json.loads((out / "trial.json").read_text()) != json.loads(json.dumps(setup)):
+        if not same_setup(json.loads((out / "trial.json").read_text()), json.loads(json.dumps(setup))):
             raise RunFailed(f"{out} holds part of a trial of another setup; remove it to start that trial over")
         try:
             point = resume_point(out, split_ids(cfg.n_modules, procs))
@@ -502,7 +529,7 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
         write_json(out / "trial.json", setup)
     else:
         earlier = column_sum(read_csv_rows(out / "metrics.csv", point.episode), "wall_s")
-    counted = 0
+    counted = point.episode if point else 0  # episodes of earlier sittings: not this one's progress
 
     def count_to(episodes: int) -> None:
         # by the episode number, not one per message: the watcher may subscribe after the first ends
@@ -511,9 +538,23 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
             progress(episodes - counted)
             counted = episodes
 
-    count_to(point.episode if point else 0)
     result = run_actors(cfg, opts, out, on_end=(lambda ep, r: count_to(ep + 1)) if progress else None, resume=point)
     if result.failure:
         raise RunFailed(f"actor run in {out}: {result.failure}")
     count_to(len(result.rewards))
-    return replace(result, world={**result.world, "resumed_s": earlier}) if point else result
+    if point is None:
+        return result
+    return replace(result, world={**result.world, "resumed_from_episode": point.episode, "resumed_s": earlier})
+
+
+def resumable_episodes(out: str | Path) -> int:
+    """The episode a trial cut short in ``out`` goes on from when :func:`learn_over_zenoh` runs it
+    again (0 if it would start afresh), so progress can count only the episodes still to learn."""
+    from .resume import resume_point
+
+    try:
+        setup = json.loads(Path(out, "trial.json").read_text())
+        blocks = split_ids(RunConfig.from_dict(setup["config"]).n_modules, setup["procs"])
+        return resume_point(Path(out), blocks).episode
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0

@@ -335,10 +335,11 @@ class JoinRefused(RuntimeError):
 
 
 async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: Path, secret: str | None = None,
-                       resume: tuple[Path, int] | None = None) -> str:
+                       resume: tuple[Path, int] | None = None, on_joined: Callable[[], None] | None = None) -> str:
     """Run the module actors ``ids`` until the world stops; their policies go to out/parts/.
     ``secret``: the run's (user/password authentication); ``resume=(checkpoint file, episode)``
-    starts them where a checkpoint left them (resume.py)."""
+    starts them where a checkpoint left them (resume.py); ``on_joined`` is called once every one of
+    them is ready (the launcher then stops waiting for the process to fail at startup)."""
     async with Bus(session_config(opts, ids, secret=secret)) as bus:
         with contextlib.ExitStack() as tokens:
             warm_up(cfg)
@@ -357,6 +358,8 @@ async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
                 host.checkpoint()  # a process killed before its first checkpoint still leaves its policies
                 for actor in host.actors.values():
                     actor.ready()
+                if on_joined is not None:
+                    on_joined()
                 await host.stopped.wait()
             finally:
                 for t in tasks:

@@ -125,3 +125,29 @@ def test_killed_module_process_is_noticed_and_nothing_written_is_lost(tmp_path, 
     # the killed process's last checkpoint is at most one episode past that
     assert 2 <= world["killed_after_episode"] < cfg.episodes
     assert all(world["policy_episodes"][str(i)] <= world["killed_after_episode"] + 1 for i in dead)
+
+
+def test_a_module_process_that_fails_before_joining_stops_the_run_at_once_and_names_its_error(
+        tmp_path, opts, monkeypatch):
+    """Its listen port taken by another socket: the run stops as soon as that process has ended, and
+    the failure line is its error, not the world's timeout waiting for modules that never come."""
+    import socket
+
+    import srmr_actors.transport.config as transport_config
+
+    held = socket.socket()
+    held.bind(("127.0.0.1", 0))
+    held.listen()
+    taken = held.getsockname()[1]
+    ports = iter([taken])  # module process 0 listens on the first port the launcher picks
+    pick = transport_config.free_port
+    monkeypatch.setattr(transport_config, "free_port", lambda: next(ports, None) or pick())
+    try:
+        result = run_actors(small(), opts.replace(startup_timeout=60), tmp_path)
+    finally:
+        held.close()
+    first = split_ids(small().n_modules, opts.procs)[0]
+    assert result.failure.startswith(f"modules {first[0]}-{first[-1]}: "), result.failure
+    assert f"{taken}" in result.failure and "in use" in result.failure, result.failure
+    assert result.seconds < 60  # well inside the world's startup timeout, which it no longer waits out
+    assert not (tmp_path / "metrics.csv").exists()  # no episode ran

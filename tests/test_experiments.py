@@ -485,6 +485,27 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
     assert "Finished: 0 of 5 trials" in md
 
 
+def test_episodes_a_cut_short_actor_trial_checkpointed_count_as_done_not_as_this_sittings_progress(tmp_path):
+    """The progress bar starts at them: counted as speed they made a resumed sitting's rate and
+    time left wrong by orders of magnitude."""
+    from srmr_actors.launcher import split_ids
+
+    plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
+    trial = next(t for t in plan.pending if t.condition.key == "zenoh")
+    run = tmp_path / "zenoh" / "trial-000-run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "trial.json").write_text(json.dumps({"config": trial.config.to_dict(), "delay": "0", "loss": 0.0,
+                                                "procs": 2}))
+    first, second = (ids[0] for ids in split_ids(trial.config.n_modules, 2))
+    for name in ("world-00000020.json", "world-00000030.json", f"modules-{first:05d}-00000020.npz",
+                 f"modules-{second:05d}-00000020.npz", f"modules-{first:05d}-00000030.npz"):
+        (run / "checkpoints" / name).write_text("")
+    assert plan.resumed_episodes == 20  # the newest episode every part saved, as resuming takes it
+    assert plan.pending_episodes == sum(t.config.episodes for t in plan.pending)  # the bar's total stays whole
+    (run / "trial.json").unlink()  # not a trial that would go on: it starts afresh
+    assert plan.resumed_episodes == 0
+
+
 def test_the_wall_time_line_names_the_machines_its_sessions_ran_on_and_never_guesses_one():
     """A run resumed on another machine spans both; with no session recorded, not the reader's machine."""
     from types import SimpleNamespace

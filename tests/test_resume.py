@@ -118,7 +118,7 @@ def test_actor_trial_cut_short_goes_on_from_its_checkpoint(tmp_path):
     earlier sitting's wall time, when run again with the same setup."""
     from srmr_actors.config import RunConfig
     from srmr_actors.files import read_csv_rows
-    from srmr_actors.launcher import RunFailed, learn_over_zenoh
+    from srmr_actors.launcher import RunFailed, learn_over_zenoh, resumable_episodes
 
     cfg = RunConfig(shape="3x2", episodes=300, steps=6, learner="agree-all", agreement="metropolis", rounds=2,
                     alpha=0.05, seed=3)
@@ -143,18 +143,22 @@ def test_actor_trial_cut_short_goes_on_from_its_checkpoint(tmp_path):
     with pytest.raises(RunFailed, match="another setup"):
         learn_over_zenoh(cfg.replace(seed=4), out)
     ticks = []
+    will_resume_at = resumable_episodes(out)
     result = learn_over_zenoh(cfg, out, progress=ticks.append)
     assert not result.failure and len(result.rewards) == 300
-    resumed_at = ticks[0]
-    assert 10 <= resumed_at <= len(before) and sum(ticks) == 300  # went on, did not start over
+    resumed_at = result.world["resumed_from_episode"]
+    assert 10 <= resumed_at <= len(before) and resumed_at == will_resume_at  # went on, did not start over
+    assert sum(ticks) == 300 - resumed_at  # progress counts this sitting's episodes only
     earlier = sum(float(r["wall_s"]) for r in before[:resumed_at])
     assert result.world["resumed_s"] == pytest.approx(earlier, rel=1e-6)
     after = read_csv_rows(out / "metrics.csv")
     assert [r["reward"] for r in after[:resumed_at]] == [r["reward"] for r in before[:resumed_at]]
 
 
-def test_an_actor_trial_with_many_episodes_but_no_usable_checkpoint_is_refused_not_restarted(tmp_path):
-    """Starting over would delete its episodes (a half-copied or damaged trial): say so, touch nothing."""
+@pytest.mark.parametrize("stored", ["as-written", "before-a-field-existed"])
+def test_an_actor_trial_with_many_episodes_but_no_usable_checkpoint_is_refused_not_restarted(tmp_path, stored):
+    """Starting over would delete its episodes (a half-copied or damaged trial): say so, touch nothing.
+    A trial stored before a config field existed is still the same setup (that field at its default)."""
     from srmr_actors.config import RunConfig
     from srmr_actors.files import write_csv, write_json
     from srmr_actors.launcher import RunFailed, learn_over_zenoh
@@ -162,7 +166,10 @@ def test_an_actor_trial_with_many_episodes_but_no_usable_checkpoint_is_refused_n
     cfg = RunConfig(shape="3x2", episodes=300, steps=6, learner="agree-all", agreement="metropolis", rounds=2,
                     alpha=0.05, seed=3)
     out = tmp_path / "trial-000-run"
-    write_json(out / "trial.json", {"config": cfg.to_dict(), "delay": "0", "loss": 0.0, "procs": 2})
+    config = cfg.to_dict()
+    if stored == "before-a-field-existed":
+        del config["agree_eps"]
+    write_json(out / "trial.json", {"config": config, "delay": "0", "loss": 0.0, "procs": 2})
     write_csv(out / "metrics.csv", {"episode": list(range(1, 101)), "reward": [1.0] * 100, "wall_s": [0.1] * 100})
     (out / "checkpoints").mkdir()
     (out / "checkpoints" / "world-00000100.json").write_text("{}")  # its modules' checkpoints are missing

@@ -48,8 +48,9 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
                   f"{counted(plan.trials_per_condition, 'trial')}, {len(plan.done)} finished, "
                   f"{0 if report_only else len(pending)} to run; results in {plan.out}/")
         if pending and not report_only:
-            bar = tqdm(total=plan.pending_episodes, unit="ep", unit_scale=True, desc=name, disable=quiet,
-                       smoothing=0.02)
+            # episodes that trials cut short learned in earlier sittings count as done, not as speed
+            bar = tqdm(total=plan.pending_episodes, initial=plan.resumed_episodes, unit="ep", unit_scale=True,
+                       desc=name, disable=quiet, smoothing=0.02)
             start = time.perf_counter()
             kept = [len(plan.done)]
 

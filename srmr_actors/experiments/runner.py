@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import RunConfig
+from ..config import RunConfig, same_setup
 from ..engine import train
 from ..evaluate import Evaluation, evaluate_policy
 from ..files import column_sum, read_csv_rows, write_atomic, write_csv, write_json
-from ..launcher import learn_over_zenoh
+from ..launcher import learn_over_zenoh, resumable_episodes
 from ..policy import load_policy, save_policy
 from ..provenance import code_version
 from ..trials import pool_map, spawn_map
@@ -81,6 +81,11 @@ class Plan:
     @property
     def pending_episodes(self) -> int:
         return sum(t.config.episodes for t in self.pending)
+
+    @property
+    def resumed_episodes(self) -> int:
+        """Of ``pending_episodes``, those that actor trials cut short will not learn again."""
+        return sum(resumable_episodes(_run_dir(self.out, t)) for t in self.pending if _on_actors(t))
 
     def records(self) -> dict[str, list[TrialRecord]]:
         """Finished records per condition key, in trial order."""
@@ -137,16 +142,6 @@ def _record_path(out: Path, trial: Trial) -> Path:
     return out / trial.condition.key / f"{trial.stem}.json"
 
 
-def _same_trial(stored: dict, wanted: dict) -> bool:
-    """Equal identities; configs compare as RunConfig, so a field added later with its default still matches."""
-    try:
-        same_cfg = RunConfig.from_dict(stored["config"]) == RunConfig.from_dict(wanted["config"])
-    except (TypeError, ValueError):
-        return False
-    rest = {k: v for k, v in stored.items() if k != "config"}
-    return same_cfg and rest == {k: v for k, v in wanted.items() if k != "config"}
-
-
 def _load_record(out: Path, trial: Trial) -> TrialRecord | None:
     """The trial's finished record, None when absent or unreadable (it then runs again)."""
     path = _record_path(out, trial)
@@ -159,7 +154,7 @@ def _load_record(out: Path, trial: Trial) -> TrialRecord | None:
     if record.version != RECORD_VERSION:
         return None
     wanted = json.loads(json.dumps(trial.identity()))
-    if not _same_trial(record.identity(), wanted):
+    if not same_setup(record.identity(), wanted):
         changed = sorted(k for k in wanted if record.identity().get(k) != wanted[k])
         raise ValueError(f"{path} holds a trial of another setup (differs in {', '.join(changed)}); "
                          f"give another --out, or remove that directory to start over")
