@@ -6,7 +6,8 @@ activation and asynchronous robust push-sum agreement (2 module processes), unde
 exponential delay of 1 ms mean on every agreement message, and 10 % loss of them, beside the
 in-process synchronous learner (the same learner with metropolis agreement) with the same seeds,
 on sequential turns and on the Zenoh runs' snapshot turns: the latter differs from the runs over
-Zenoh only in their asynchrony and their network, the former also in the turn model. Every
+Zenoh in their asynchrony, their network and the agreement algorithm (metropolis against
+push-sum), the former also in the turn model. Every
 condition learns the scale's episodes (100,000 at full scale). Mean ± s.e. over the trials; each
 trial's wall time (over every sitting, for a trial resumed from its checkpoint) is in its record.
 """
