@@ -3,7 +3,9 @@
 A directory of ``srmr learn --trials N`` (or of an experiment's condition) holds its trials under
 ``trials/trial-*/``: its curve is their mean with a ± standard-error band, and its table row the
 mean ± s.e. over trials of each trial's mean reward over its last episodes. A single-trial
-directory (``srmr learn``, ``srmr run``) is one curve, n = 1.
+directory (``srmr learn``, ``srmr run``) is one curve, n = 1. A directory that keeps only the mean
+of its N trials (their ``trials/`` left out, ``summary.json`` naming N) is that mean, without a band
+or a standard error, and says so.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ class Curves:
     """(trials, episodes) global reward, cells."""
     config: dict
     """The directory's run config ({} when neither config.json nor trial.json is there)."""
+    trials: int
+    """The trials the curves stand for: the rows of ``rewards``, or N when they are N trials' mean."""
 
 
 def _rewards(metrics: Path) -> np.ndarray:
@@ -52,7 +56,10 @@ def read_curves(path: str | Path, label: str | None = None) -> Curves:
     # an experiment's run over Zenoh keeps its config in trial.json (what it resumes from)
     config = next((f for f in (path / "config.json", path / "trial.json") if f.is_file()), None)
     cfg = json.loads(config.read_text()).get("config", {}) if config else {}
-    return Curves(label or str(path), np.array([r[:shortest] for r in runs]), cfg)
+    n = len(runs)
+    if not trials and (path / "summary.json").is_file():  # srmr learn --trials N, its trials/ not kept
+        n = max(1, int(json.loads((path / "summary.json").read_text()).get("trials", 1)))
+    return Curves(label or str(path), np.array([r[:shortest] for r in runs]), cfg, n)
 
 
 def _tail(c: Curves, last: int) -> tuple[float, float]:
@@ -77,7 +84,8 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
     labels = [c.label for c in curves]
     if len(set(labels)) < len(labels):
         raise ValueError(f"results directories given twice: {sorted({x for x in labels if labels.count(x) > 1})}")
-    plot_curves(out, {c.label: c.rewards for c in curves}, window=window, title="srmr compare: learning curves")
+    plot_curves(out, {c.label: c.rewards for c in curves}, window=window, title="srmr compare: learning curves",
+                counts={c.label: f"mean of n={c.trials}" for c in curves if c.trials > len(c.rewards)})
     width = max(len(x) for x in labels + ["directory"])
     print(f"{'directory':<{width}}  {'learner':>12}  {'shape':>5}  {'turns':>10}  {'trials':>6}  {'episodes':>8}  "
           f"{'seed':>5}  reward over the last {last} episodes (mean ± s.e. over trials)")
@@ -86,8 +94,10 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
         shape = c.config.get("shape", "?")
         shape = shape if "\n" not in shape else "ascii"
         spread = f" ± {se:.3f}" if np.isfinite(se) else ""
+        if c.trials > len(c.rewards):
+            spread = " (their mean; the trials' curves are not kept)"
         print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  "
-              f"{c.config.get('activation', '?'):>10}  {c.rewards.shape[0]:>6}  "
+              f"{c.config.get('activation', '?'):>10}  {c.trials:>6}  "
               f"{c.rewards.shape[1]:>8}  {c.config.get('seed', '?'):>5}  {mean:+.3f}{spread}")
     print(f"plot in {out}")
     return curves

@@ -56,10 +56,11 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
 
 def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: str,
                 ylabel: str = "global reward (cells moved east per episode)",
-                reference: float | None = None, window: int | None = None) -> Path:
+                reference: float | None = None, window: int | None = None,
+                counts: Mapping[str, str] | None = None) -> Path:
     """Learning curves: each entry is (trials, episodes); mean with a ± standard-error band, every
     curve smoothed by one trailing mean (default window: 1 % of the longest curve), which the x
-    label states."""
+    label states. The legend gives each curve's n, or ``counts[label]`` instead."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -74,7 +75,7 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
         sm = np.array([smooth(r, w) for r in runs])
         mean = sm.mean(axis=0)
         x = np.arange(1, runs.shape[1] + 1)
-        ax.plot(x, mean, label=f"{label} (n={runs.shape[0]})", lw=1.4)
+        ax.plot(x, mean, label=f"{label} ({(counts or {}).get(label, f'n={runs.shape[0]}')})", lw=1.4)
         if runs.shape[0] > 1:
             se = sm.std(axis=0, ddof=1) / np.sqrt(runs.shape[0])
             ax.fill_between(x, mean - se, mean + se, alpha=0.25)
