@@ -35,6 +35,11 @@ class Curves:
     trials: int
     """The trials the curves stand for: the rows of ``rewards``, or N when they are N trials' mean."""
 
+    @property
+    def mean_only(self) -> bool:
+        """Only the trials' mean curve is kept: no band, no standard error."""
+        return self.trials > len(self.rewards)
+
 
 def _rewards(metrics: Path) -> np.ndarray:
     with metrics.open() as f:
@@ -85,7 +90,7 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
     if len(set(labels)) < len(labels):
         raise ValueError(f"results directories given twice: {sorted({x for x in labels if labels.count(x) > 1})}")
     plot_curves(out, {c.label: c.rewards for c in curves}, window=window, title="srmr compare: learning curves",
-                counts={c.label: f"mean of n={c.trials}" for c in curves if c.trials > len(c.rewards)})
+                counts={c.label: f"mean of n={c.trials}" for c in curves if c.mean_only})
     width = max(len(x) for x in labels + ["directory"])
     print(f"{'directory':<{width}}  {'learner':>12}  {'shape':>5}  {'turns':>10}  {'trials':>6}  {'episodes':>8}  "
           f"{'seed':>5}  reward over the last {last} episodes (mean ± s.e. over trials)")
@@ -94,7 +99,7 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
         shape = c.config.get("shape", "?")
         shape = shape if "\n" not in shape else "ascii"
         spread = f" ± {se:.3f}" if np.isfinite(se) else ""
-        if c.trials > len(c.rewards):
+        if c.mean_only:
             spread = " (their mean; the trials' curves are not kept)"
         print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  "
               f"{c.config.get('activation', '?'):>10}  {c.trials:>6}  "
