@@ -7,6 +7,7 @@ neighbors   w_ij = 1/(1+d_i)                       (row stochastic: not the exac
 metropolis  w_ij = 1/(1+max(d_i, d_j)), w_ii = 1 - sum_j w_ij   (doubly stochastic)
 pairwise    disjoint pairs average: w_ii = w_ip = 1/2 for this round's partner p
 push-sum    s_i <- s_i/(1+d_i) + sum_j s_j/(1+d_j), same for the weights w; estimate s/w
+            (under loss: robust push-sum, on running sums, :func:`robust_push_sum_sync`)
 exact       the true mean (in-process reference only)
 """
 
@@ -17,7 +18,7 @@ from numba import njit
 
 __all__ = [
     "ALGORITHMS", "NEIGHBORS", "METROPOLIS", "PAIRWISE", "PUSH_SUM", "EXACT", "algorithm_code",
-    "pairwise_partner", "mixing_weights", "mix", "agree_sync", "mixing_matrix", "neighbor_csr", "second_eigenvalue",
+    "pairwise_partner", "mixing_weights", "mix", "agree_sync", "robust_push_sum_sync", "mixing_matrix", "neighbor_csr", "second_eigenvalue",
 ]
 
 NEIGHBORS, METROPOLIS, PAIRWISE, PUSH_SUM, EXACT = 0, 1, 2, 3, 4
@@ -160,6 +161,36 @@ def agree_sync(X, indptr, indices, pos, alg, rounds, Y, w, first_round=0, eps=0.
     if used is not None:
         used[0] = ran
     return X
+
+
+@njit(cache=True)
+def robust_push_sum_sync(X, indptr, indices, lost) -> None:
+    """Synchronous rounds of robust push-sum on the rows of X (weight last), in place; module j's
+    message of round k reaches none of its neighbours where ``lost[k, j]``.
+
+    The arithmetic of the actors' RobustPushSum, all modules sending before any receives:
+        emit:    share_i = x_i / (1 + d_i);  sigma_i += share_i;  x_i = share_i
+        absorb:  x_i += sigma_j - rho_ij;  rho_ij = sigma_j     (j's message arrived; ascending j)
+    A lost message's mass comes with j's next one; what is still in flight after the last round is
+    missing from this agreement. Without loss it is push-sum, up to rounding.
+    """
+    n, m = X.shape
+    sigma = np.zeros((n, m))
+    rho = np.zeros((indices.shape[0], m))  # per directed edge: the last sigma_j that reached i
+    for k in range(lost.shape[0]):
+        for i in range(n):
+            parts = 1.0 + (indptr[i + 1] - indptr[i])
+            for c in range(m):
+                X[i, c] = X[i, c] / parts
+                sigma[i, c] += X[i, c]
+        for i in range(n):
+            for e in range(indptr[i], indptr[i + 1]):
+                j = indices[e]
+                if lost[k, j]:
+                    continue
+                for c in range(m):
+                    X[i, c] += sigma[j, c] - rho[e, c]
+                    rho[e, c] = sigma[j, c]
 
 
 @njit(cache=True)

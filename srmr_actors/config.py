@@ -72,6 +72,9 @@ class RunConfig:
     """Stop agreeing after this many seconds (0: no time budget)."""
     agree_eps: float = 0.0
     """Stop agreeing once a round changes the reward estimate by less than this (0: never early)."""
+    agree_loss: float = 0.0
+    """In-process engine: the chance that a module's agreement message of a round reaches none of its
+    neighbours; push-sum then runs as robust push-sum (over Zenoh the shim's loss does this)."""
     activation: str = "sequential"
     """Turn model of the actor engine: sequential, snapshot or free."""
     alpha: float = 0.002
@@ -111,6 +114,10 @@ class RunConfig:
         need(self.mode in MODES, f"mode {self.mode!r}: use sync or async")
         need(self.staleness >= 0, f"staleness {self.staleness}: need 0 or more rounds")
         need(self.agree_time >= 0 and self.agree_eps >= 0, "agree time budget and epsilon must be 0 or more")
+        need(0 <= self.agree_loss < 1, f"agree loss {self.agree_loss}: a probability in [0, 1)")
+        need(not self.agree_loss or (self.agreement == "push-sum" and self.learner in AGREEING and not self.agree_eps),
+             f"agree loss {self.agree_loss}: lost messages are modelled for push-sum agreement of "
+             f"{' and '.join(AGREEING)}, without an epsilon stop")
         need(self.activation in ACTIVATIONS, f"activation {self.activation!r}: use one of {', '.join(ACTIVATIONS)}")
         need(self.alpha > 0, f"alpha {self.alpha}: must be positive")
         need(self.alpha_schedule in ALPHA_SCHEDULES, f"alpha schedule {self.alpha_schedule!r}: use const or inv")

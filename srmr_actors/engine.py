@@ -22,12 +22,12 @@ from world import kernels as K
 from world.actions import N_ACTIONS
 from world.lattice import rule_code, support_code
 
-from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code
+from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code, robust_push_sum_sync
 from .agreement_vector import REWARD, pack, unpack, vector_length
 from .checkpoint import TrainState
 from .config import IN_PROCESS_ACTIVATIONS, RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
-from .streams import module_rng, world_rng
+from .streams import lost_messages, module_rng, world_rng
 
 __all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board", "Policy", "Rules", "Learning", "Draws",
            "BlockOut"]
@@ -105,12 +105,14 @@ class Learning(NamedTuple):
 
 class Draws(NamedTuple):
     """A block's numbers: the learning rate per episode (B,) and the uniforms (B, T, N) of the world's
-    turn order and of the modules' decisions; ``first`` is the block's first episode number."""
+    turn order and of the modules' decisions; ``first`` is the block's first episode number. ``lost``
+    (B, K + M, N) marks the agreement messages lost under ``agree_loss``; (B, 0, N) without loss."""
 
     alphas: np.ndarray
     world: np.ndarray
     modules: np.ndarray
     first: int
+    lost: np.ndarray
 
 
 class BlockOut(NamedTuple):
@@ -228,8 +230,9 @@ def _csr_from_grid(grid, ox, oy, pos):
 
 
 @njit(cache=True)
-def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used):
-    """Agree on the rows of X. Push-sum carries a weight as an extra last column and estimates s / w."""
+def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used, lost):
+    """Agree on the rows of X. Push-sum carries a weight as an extra last column and estimates s / w;
+    with lost messages (``lost`` has K rows) it runs as robust push-sum."""
     n, m = X.shape
     if alg != PUSH_SUM:
         return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4), first_round, eps, used)
@@ -238,7 +241,13 @@ def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used):
         for k in range(m):
             Xw[i, k] = X[i, k]
         Xw[i, m] = 1.0
-    out = agree_sync(Xw, indptr, indices, pos, alg, rounds, np.empty((n, m + 1)), np.empty(4), first_round, eps, used)
+    if lost.shape[0] > 0:
+        robust_push_sum_sync(Xw, indptr, indices, lost)
+        used[0] = lost.shape[0]
+        out = Xw
+    else:
+        out = agree_sync(Xw, indptr, indices, pos, alg, rounds, np.empty((n, m + 1)), np.empty(4), first_round, eps,
+                         used)
     est = np.empty((n, m))
     for i in range(n):
         for k in range(m):
@@ -247,10 +256,10 @@ def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used):
 
 
 @njit(cache=True)
-def mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, rounds, first_round) -> None:
+def mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, rounds, first_round, lost) -> None:
     """theta mixing (docs/DESIGN.md §3): ``rounds`` agreement rounds on the modules' theta tables, over
     the rows some module has changed (``dirty``; the others are still equal everywhere), frozen rows
-    left alone. Pairwise agreement pairs by round first_round + m."""
+    left alone. Pairwise agreement pairs by round first_round + m; ``lost`` as for :func:`_agree`."""
     n, n_obs, n_act = theta.shape
     rows = np.empty(n_obs, dtype=np.int64)
     nr = 0
@@ -265,7 +274,7 @@ def mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, rounds, fir
         for u in range(nr):
             for a in range(n_act):
                 X[i, u * n_act + a] = theta[i, rows[u], a]
-    est = _agree(X, indptr, indices, pos, alg, rounds, first_round, 0.0, np.zeros(1, dtype=np.int64))
+    est = _agree(X, indptr, indices, pos, alg, rounds, first_round, 0.0, np.zeros(1, dtype=np.int64), lost)
     for i in range(n):
         for u in range(nr):
             o = rows[u]
@@ -332,10 +341,10 @@ def _play(board, policy, rules, u_world, u_mod, counters, scratch):
 
 
 @njit(cache=True)
-def _learn(learning, policy, counters, r, alpha, board, hat, episode) -> tuple[float, int]:
+def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> tuple[float, int]:
     """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3), then theta mixing if the run
     mixes; returns the reward agreement error and the agreement rounds run. ``hat`` is two (O, 9)
-    buffers for the agreed counter tables."""
+    buffers for the agreed counter tables; ``lost`` this episode's lost messages, K rounds then M."""
     theta, expt, frozen, dirty = policy
     n_oa, e_oa, visited, rows, n_rows = counters
     n = r.shape[0]
@@ -353,11 +362,12 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode) -> tuple[f
     pos, alg = board.pos, learning.alg
     indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, pos)
     used = np.zeros(1, dtype=np.int64)
+    lost_k, lost_m = lost[:min(lost.shape[0], learning.rounds)], lost[min(lost.shape[0], learning.rounds):]
     if learning.learner == AGREE_REWARD:
         X = np.empty((n, 1))
         for i in range(n):
             X[i, REWARD] = r[i]
-        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used)
+        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used, lost_k)
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * est[i, REWARD], frozen)
             for k in range(n_rows[i]):
@@ -377,13 +387,13 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode) -> tuple[f
         X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
         for i in range(n):
             pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
-        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used)
+        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used, lost_k)
         n_hat, e_hat = hat
         for i in range(n):
             unpack(est[i], urows, nu, n_hat, e_hat)
             gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, REWARD], n), frozen)
     mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, learning.theta_rounds,
-              episode * learning.theta_rounds)
+              episode * learning.theta_rounds, lost_m)
     return _max_error(est, mean_r), used[0]
 
 
@@ -420,7 +430,7 @@ def run_block(board, policy, rules, learning, draws, out):
             total += r[i]
         out.rewards[b] = total / n
         out.agree_error[b], out.agree_rounds[b] = _learn(learning, policy, counters, r, draws.alphas[b], board, hat,
-                                                         draws.first + b)
+                                                         draws.first + b, draws.lost[b])
         _clear(counters)
 
 
@@ -521,7 +531,9 @@ def train(
             u_world = wrng.random((b, cfg.steps, n))
             u_mod = np.stack([mrngs[i].random((b, cfg.steps)) for i in range(n)], axis=-1)
             alphas = np.array([cfg.alpha_at(e) for e in range(done, done + b)])
-            run_block(board, Policy(theta, expt, frozen, dirty), rules, learning, Draws(alphas, u_world, u_mod, done),
+            lost = np.stack([lost_messages(cfg, e, n) for e in range(done, done + b)])
+            run_block(board, Policy(theta, expt, frozen, dirty), rules, learning,
+                      Draws(alphas, u_world, u_mod, done, lost),
                       BlockOut(rewards[done:done + b], errors[done:done + b], rounds_run[done:done + b]))
             counts[done:done + b] = n
             done += b

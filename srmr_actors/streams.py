@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["world_rng", "module_rng", "shim_seed"]
+from .config import RunConfig
 
-_WORLD, _MODULE, _SHIM = 0, 1, 2
+__all__ = ["world_rng", "module_rng", "shim_seed", "lost_messages"]
+
+_WORLD, _MODULE, _SHIM, _LOSS = 0, 1, 2, 3
 
 
 def world_rng(seed: int) -> np.random.Generator:
@@ -22,3 +24,14 @@ def module_rng(seed: int, module_id: int) -> np.random.Generator:
 def shim_seed(seed: int, host: int = 0) -> np.random.SeedSequence:
     """Delays and losses of the transport shim, one stream per sending process (keyed by its first id)."""
     return np.random.SeedSequence(seed, spawn_key=(_SHIM, int(host)))
+
+
+def lost_messages(cfg: RunConfig, episode: int, n: int) -> np.ndarray:
+    """The in-process engine's lost agreement messages of one episode (``agree_loss``): (K + M, n),
+    True where module i's message of that round reaches none of its neighbours; (0, n) without loss.
+
+    A stream of its own per episode, so a resumed trial draws the same losses with no state to save."""
+    if not cfg.agree_loss:
+        return np.zeros((0, n), dtype=np.bool_)
+    rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(_LOSS, int(episode))))
+    return rng.random((cfg.rounds + cfg.theta_rounds, n)) < cfg.agree_loss

@@ -20,7 +20,8 @@ def _mixed(theta, alg, rounds, first_round=0, dirty=None, frozen=None):
     dirty = np.ones(n_obs, np.bool_) if dirty is None else dirty
     frozen = np.zeros(n_obs, np.bool_) if frozen is None else frozen
     indptr, indices = neighbor_csr(LINE_AND_BLOCK)
-    mix_theta(theta, expt, dirty, frozen, indptr, indices, LINE_AND_BLOCK, algorithm_code(alg), rounds, first_round)
+    mix_theta(theta, expt, dirty, frozen, indptr, indices, LINE_AND_BLOCK, algorithm_code(alg), rounds, first_round,
+              np.zeros((0, len(LINE_AND_BLOCK)), np.bool_))
     np.testing.assert_array_equal(expt, exp_table(theta))  # the decision cache follows theta
     return theta
 

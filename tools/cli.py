@@ -136,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("learn", help="learn in the in-process engine and write a results directory")
     add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "agree_eps",
-                  "activation", "alpha", "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "growth",
+                  "agree_loss", "activation", "alpha", "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "growth",
                   "seed"), choices={"activation": IN_PROCESS_ACTIVATIONS})
     p.add_argument("--trials", type=int, default=1, help="independent trials, seeds seed..seed+N-1 (default: 1)")
     p.add_argument("--procs", type=int, default=None, help="processes for the trials (default: one per core)")

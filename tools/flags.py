@@ -44,6 +44,8 @@ _FLAGS: dict[str, dict] = {
     "staleness": dict(type=int, metavar="S", help="async agreement: rounds a neighbour value may lag"),
     "agree_time": dict(type=float, metavar="S", help="agreement time budget in seconds (0: none)"),
     "agree_eps": dict(type=float, metavar="EPS", help="stop agreeing when a round changes the estimate less (0: never)"),
+    "agree_loss": dict(type=float, metavar="P", help="in-process loss: each agreement message of a round reaches "
+                       "no neighbour with chance P (push-sum, then robust push-sum)"),
     "activation": dict(choices=ACTIVATIONS, help="turn model: sequential (each module sees the lattice the modules "
                        "before it left), snapshot (all see the start-of-step lattice), free (the actor engine only: "
                        "answers applied on wall-clock ticks)"),

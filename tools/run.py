@@ -44,6 +44,9 @@ def check_actor_config(cfg: RunConfig) -> None:
                          "pairwise or push-sum")
     if cfg.growth:
         raise ValueError("incremental growth runs in the in-process engine (srmr learn)")
+    if cfg.agree_loss:
+        raise ValueError("agree_loss is the in-process engine's model of lost messages; over Zenoh the shim "
+                         "loses them: use --loss")
 
 
 def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, quiet: bool = False,
