@@ -106,17 +106,17 @@ def test_compare_overlays_trials_with_their_standard_error_and_prints_a_table(tm
     per_trial = [np.mean([float(r["reward"]) for r in csv.DictReader(f.open())][-20:])
                  for f in sorted(trials.glob("trials/trial-*/metrics.csv"))]
     row = rows[str(trials)]
-    assert row[1:6] == ["centralized", "3x2", "sequential", "3", "60"]
+    assert row[1:7] == ["centralized", "3x2", "sequential", "3", "60", "0-2"]  # srmr learn's seeds seed..seed+N-1
     assert float(row[7]) == pytest.approx(np.mean(per_trial), abs=1e-3)
     assert float(row[9]) == pytest.approx(np.std(per_trial, ddof=1) / np.sqrt(3), abs=1e-3)
-    assert rows[str(single)][1:6] == ["local", "3x2", "sequential", "1", "40"]
+    assert rows[str(single)][1:7] == ["local", "3x2", "sequential", "1", "40", "0"]
     kept = tmp_path / "mean-only"  # the repository keeps a 10-trial control's mean curve, not its trials/
     kept.mkdir()
     for name in ("metrics.csv", "config.json", "summary.json"):
         (kept / name).write_text((trials / name).read_text())
     p = srmr("compare", kept, "--out", png, "--last", "20")
     row = next(line for line in p.stdout.splitlines() if line.startswith(str(kept)))
-    assert p.returncode == 0 and row.split()[4] == "3", p.stdout  # three trials, not one
+    assert p.returncode == 0 and row.split()[4:7] == ["3", "60", "0-2"], p.stdout  # three trials, not one
     assert float(row.split()[7]) == pytest.approx(np.mean(per_trial), abs=1e-3)  # their mean, exactly
     assert "±" not in row and "not kept" in row  # no standard error made up from one curve
     actor_trial = tmp_path / "experiment-run"  # an experiment's run over Zenoh: its config is in trial.json

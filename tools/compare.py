@@ -34,11 +34,23 @@ class Curves:
     """The directory's run config ({} when neither config.json nor trial.json is there)."""
     trials: int
     """The trials the curves stand for: the rows of ``rewards``, or N when they are N trials' mean."""
+    seeds: tuple = ()
+    """The trials' seeds, where the directory says them."""
 
     @property
     def mean_only(self) -> bool:
         """Only the trials' mean curve is kept: no band, no standard error."""
         return self.trials > len(self.rewards)
+
+    @property
+    def seed_text(self) -> str:
+        """The seeds as a table cell: 0, 0-9 for a run of consecutive ones, else 0,3,7; ? if unknown."""
+        seeds = list(self.seeds)
+        if not seeds:
+            return "?"
+        if len(seeds) > 2 and all(isinstance(x, int) for x in seeds) and seeds == list(range(seeds[0], seeds[-1] + 1)):
+            return f"{seeds[0]}-{seeds[-1]}"
+        return ",".join(str(x) for x in seeds)
 
 
 def _rewards(metrics: Path) -> np.ndarray:
@@ -47,6 +59,12 @@ def _rewards(metrics: Path) -> np.ndarray:
     if not rows or "reward" not in rows[0]:
         raise ValueError(f"{metrics} has no 'reward' column: not a learning run's metrics")
     return np.array([float(r["reward"]) for r in rows])
+
+
+def _stored(directory: Path) -> dict:
+    """A run's stored config.json, or (an experiment's run over Zenoh, what it resumes from) trial.json."""
+    config = next((f for f in (directory / "config.json", directory / "trial.json") if f.is_file()), None)
+    return json.loads(config.read_text()) if config else {}
 
 
 def read_curves(path: str | Path, label: str | None = None) -> Curves:
@@ -58,13 +76,15 @@ def read_curves(path: str | Path, label: str | None = None) -> Curves:
         raise ValueError(f"{path} holds no metrics.csv: not a results directory of srmr learn or srmr run")
     runs = [_rewards(f) for f in files]
     shortest = min(len(r) for r in runs)
-    # an experiment's run over Zenoh keeps its config in trial.json (what it resumes from)
-    config = next((f for f in (path / "config.json", path / "trial.json") if f.is_file()), None)
-    cfg = json.loads(config.read_text()).get("config", {}) if config else {}
+    stored = _stored(path)
+    cfg = stored.get("config", {})
     n = len(runs)
     if not trials and (path / "summary.json").is_file():  # srmr learn --trials N, its trials/ not kept
         n = max(1, int(json.loads((path / "summary.json").read_text()).get("trials", 1)))
-    return Curves(label or str(path), np.array([r[:shortest] for r in runs]), cfg, n)
+    seeds = stored.get("seeds") or [_stored(f.parent).get("config", {}).get("seed") for f in trials] \
+        or [cfg.get("seed")]
+    return Curves(label or str(path), np.array([r[:shortest] for r in runs]), cfg, n,
+                  tuple(x for x in seeds if x is not None))
 
 
 def _tail(c: Curves, last: int) -> tuple[float, float]:
@@ -92,8 +112,9 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
     plot_curves(out, {c.label: c.rewards for c in curves}, window=window, title="srmr compare: learning curves",
                 counts={c.label: f"mean of n={c.trials}" for c in curves if c.mean_only})
     width = max(len(x) for x in labels + ["directory"])
+    seed_width = max(len(x) for x in [c.seed_text for c in curves] + ["seeds"])
     print(f"{'directory':<{width}}  {'learner':>12}  {'shape':>5}  {'turns':>10}  {'trials':>6}  {'episodes':>8}  "
-          f"{'seed':>5}  reward over the last {last} episodes (mean ± s.e. over trials)")
+          f"{'seeds':>{seed_width}}  reward over the last {last} episodes (mean ± s.e. over trials)")
     for c in curves:
         mean, se = _tail(c, last)
         shape = c.config.get("shape", "?")
@@ -103,7 +124,7 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
             spread = " (their mean; the trials' curves are not kept)"
         print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  "
               f"{c.config.get('activation', '?'):>10}  {c.trials:>6}  "
-              f"{c.rewards.shape[1]:>8}  {c.config.get('seed', '?'):>5}  {mean:+.3f}{spread}")
+              f"{c.rewards.shape[1]:>8}  {c.seed_text:>{seed_width}}  {mean:+.3f}{spread}")
     print(f"plot in {out}")
     return curves
 
