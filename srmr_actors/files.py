@@ -15,10 +15,15 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["write_atomic", "write_json", "write_csv", "append_csv", "read_csv_rows", "column_sum", "check_writable",
-           "holding"]
+           "holding", "module_part"]
 
 MIN_FREE_BYTES = 64 << 20
 """Free space a results directory needs before a run starts (policies and checkpoints are a few MiB)."""
+
+
+def module_part(ids: Sequence[int]) -> str:
+    """The name a module process's files go by (its .error, .log, parts and checkpoints): its first id."""
+    return f"modules-{ids[0]:05d}"
 
 
 def check_writable(out: str | Path, min_free: int = MIN_FREE_BYTES) -> Path:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import RunConfig, same_setup
+from .files import module_part
 from .options import ActorOptions
 from .parent_watch import stop_with_parent
 
@@ -190,7 +191,7 @@ def modules_process(cfg_json: str, opts_json: str, ids: list[int], out: str, sec
         if reason not in ("finished", "interrupted"):
             raise RunFailed(f"modules {ids[0]}-{ids[-1]}: {reason}")
 
-    _as_child(f"modules-{ids[0]:05d}", out, body)
+    _as_child(module_part(ids), out, body)
 
 
 def merge_parts(out: Path, n: int) -> tuple[np.ndarray, dict[str, int], dict[int, int]]:
@@ -434,7 +435,7 @@ def _failure(out: Path, world, mods: list, blocks: list[list[int]], world_info: 
 
     if unjoined is not None:
         ids = blocks[unjoined]
-        return first_line(out / f"modules-{ids[0]:05d}.error") or \
+        return first_line(out / f"{module_part(ids)}.error") or \
             f"modules {ids[0]}-{ids[-1]} ended ({_died(mods[unjoined])}) before they joined the run"
 
     world_error = first_line(out / "world.error")
@@ -444,7 +445,7 @@ def _failure(out: Path, world, mods: list, blocks: list[list[int]], world_info: 
         done = world_info.get("episodes_done", 0)
         return f"the world service died ({_died(world)}) after {done} episodes"
     for ids, proc in zip(blocks, mods):
-        line = first_line(out / f"modules-{ids[0]:05d}.error")
+        line = first_line(out / f"{module_part(ids)}.error")
         if line:
             return line
         if proc.exitcode != 0:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import RunConfig
-from .files import write_atomic
+from .files import module_part, write_atomic
 from .learner import warm_up
 from .network import session_config
 from .options import ActorOptions
@@ -179,7 +179,7 @@ class ModuleHost:
 
     def __init__(self, cfg: RunConfig, opts: ActorOptions, ids: list[int], bus: Bus, out: Path) -> None:
         self.cfg, self.opts, self.ids, self.bus = cfg, opts, ids, bus
-        self.parts_path = out / "parts" / f"modules-{ids[0]:05d}.npz"
+        self.parts_path = out / "parts" / f"{module_part(ids)}.npz"
         self.n_modules = cfg.n_modules
         self.rejects = RejectCounter(log)
         self.lock = threading.Lock()

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import read_csv_rows, write_atomic
+from .files import module_part, read_csv_rows, write_atomic
 
 __all__ = ["ResumePoint", "resume_point", "save_world_checkpoint", "save_modules_checkpoint", "restore_world",
            "restore_modules", "KEEP"]
@@ -57,7 +57,7 @@ def save_modules_checkpoint(out: Path, host, episode: int) -> None:
              rngs=np.array(json.dumps({"modules": [host.actors[i].core.learner.rng.bit_generator.state for i in ids],
                                        "shim": None if host.shim is None else host.shim_rng.bit_generator.state})))
     directory = out / _DIR
-    stem = f"modules-{ids[0]:05d}"
+    stem = module_part(ids)
     write_atomic(directory / f"{stem}-{episode:08d}.npz", buf.getvalue())
     _keep_last(directory, stem)
 
@@ -78,7 +78,7 @@ def resume_point(out: Path, blocks: list[list[int]]) -> ResumePoint:
     episodes = {int(m.group(1)): p for p in directory.glob("world-*.json")
                 if (m := re.fullmatch(r"world-(\d+)\.json", p.name))}
     for ep in sorted(episodes, reverse=True):
-        parts = {ids[0]: directory / f"modules-{ids[0]:05d}-{ep:08d}.npz" for ids in blocks}
+        parts = {ids[0]: directory / f"{module_part(ids)}-{ep:08d}.npz" for ids in blocks}
         if all(p.exists() for p in parts.values()):
             return ResumePoint(ep, episodes[ep], parts)
     raise ValueError(f"{out}: no checkpoint that the world and every module process saved "
