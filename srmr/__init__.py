@@ -16,16 +16,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from srmr_actors.actors.launcher import ActorRun, run_actors
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import TrainResult
-from srmr_actors.engine import train as learn
-from srmr_actors.evaluate import Evaluation, evaluate_gait
-from srmr_actors.evaluate import evaluate_policy as evaluate
-from srmr_actors.launcher import ActorRun, run_actors
-from srmr_actors.options import ActorOptions
+from srmr_actors.engine.blocks import TrainResult
+from srmr_actors.engine.blocks import train as learn
+from srmr_actors.engine.evaluate import Evaluation, evaluate_gait
+from srmr_actors.engine.evaluate import evaluate_policy as evaluate
 from srmr_actors.policy import load_policy, save_policy
 from srmr_actors.trace import DecoderFactory
 from srmr_actors.trace.reader import Trace, read_trace
+from srmr_actors.transport.options import ActorOptions
 from world import aec_env, parallel_env
 
 __all__ = [

@@ -10,12 +10,12 @@ from world import Shape, shape_from_spec
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 from world.observation import n_observations
 
-from .agreement import ALGORITHMS
-
 __all__ = ["RunConfig", "complete_stored", "same_setup", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS",
-           "IN_PROCESS_ACTIVATIONS", "MODES", "ALPHA_SCHEDULES"]
+           "IN_PROCESS_ACTIVATIONS", "MODES", "ALPHA_SCHEDULES", "ALGORITHMS"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
+ALGORITHMS = ("neighbors", "metropolis", "pairwise", "push-sum", "exact")
+"""Agreement algorithms by name; their arithmetic and codes are in learning/agreement.py."""
 ACTIVATIONS = ("sequential", "snapshot", "free")
 IN_PROCESS_ACTIVATIONS = ACTIVATIONS[:2]
 """The turn models the in-process engine plays (free turns happen on wall-clock ticks: actors only)."""

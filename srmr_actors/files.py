@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_atomic", "write_json", "write_csv", "append_csv", "read_csv_rows", "column_sum", "check_writable",
+__all__ = ["write_atomic", "write_json", "write_csv", "append_csv", "read_csv_rows", "check_writable",
            "holding", "module_part"]
 
 MIN_FREE_BYTES = 64 << 20
@@ -131,8 +131,3 @@ def read_csv_rows(path: str | Path, limit: int | None = None) -> list[dict[str, 
         text = text[:text.rfind("\n") + 1]
     rows = list(csv.DictReader(io.StringIO(text)))
     return rows if limit is None else rows[:limit]
-
-
-def column_sum(rows: list[dict[str, str]], name: str) -> float:
-    """The sum of one numeric column of :func:`read_csv_rows`' rows (e.g. a run's ``wall_s``)."""
-    return float(sum(float(r[name]) for r in rows))

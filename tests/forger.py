@@ -26,11 +26,11 @@ import time
 
 import numpy as np
 
+from srmr_actors.protocol import READY_BODY
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.codec import WORLD, Header, Reject, decode, encode
 from srmr_actors.transport.config import zenoh_config
-from srmr_actors.protocol import READY_BODY
 from srmr_actors.transport.messages import CTL, REWARD
 
 

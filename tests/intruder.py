@@ -16,12 +16,12 @@ from pathlib import Path
 
 import msgpack
 
-from srmr_actors.network import session_config
-from srmr_actors.options import ActorOptions
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.codec import WORLD, Header, encode
 from srmr_actors.transport.config import Tls, zenoh_config
+from srmr_actors.transport.network import session_config
+from srmr_actors.transport.options import ActorOptions
 
 
 def config(mode, endpoint, run, certs=None, role=None, star=False):

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from srmr_actors.actors.launcher import run_actors, split_ids
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import train
-from srmr_actors.launcher import run_actors, split_ids
-from srmr_actors.options import ActorOptions
+from srmr_actors.engine.blocks import train
 from srmr_actors.policy import load_policy
 from srmr_actors.transport.config import free_port
+from srmr_actors.transport.options import ActorOptions
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.procs]  # every test here starts processes or sessions
 

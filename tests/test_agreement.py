@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from srmr_actors.agreement import (
+from srmr_actors.learning.agreement import (
     ALGORITHMS,
     EXACT,
     PUSH_SUM,

@@ -6,12 +6,12 @@ import uuid
 import numpy as np
 import pytest
 
-from srmr_actors.agreement import mixing_matrix
+from srmr_actors.actors.launcher import agreement_history, run_actors
 from srmr_actors.config import RunConfig
-from srmr_actors.convergence import convergence
-from srmr_actors.launcher import agreement_history, run_actors
-from srmr_actors.options import ActorOptions
+from srmr_actors.learning.agreement import mixing_matrix
+from srmr_actors.learning.convergence import convergence
 from srmr_actors.transport.config import free_port
+from srmr_actors.transport.options import ActorOptions
 from world import shape_from_ascii
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.procs]  # every test here starts processes or sessions

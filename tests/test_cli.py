@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from processes import in_group, wait_gone
 
 from tools import cli

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import grow_theta, train
+from srmr_actors.engine.blocks import grow_theta, train
 from srmr_actors.policy import load_policy, save_policy
 
 
@@ -118,7 +118,7 @@ def test_free_activation_is_refused_in_process():
 
 @pytest.mark.parametrize("n", [1, 2, 15, 16, 17, 100, 1000])
 def test_turn_order_sort_matches_numpy_stable_argsort(n):
-    from srmr_actors.engine import _stable_argsort
+    from srmr_actors.engine.blocks import _stable_argsort
     from world import turn_order
 
     rng = np.random.default_rng(n)

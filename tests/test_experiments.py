@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import in_group, wait_gone
 
 from srmr_actors.config import RunConfig
 from srmr_actors.experiments import (
@@ -33,13 +34,11 @@ from srmr_actors.experiments import (
 from srmr_actors.experiments.base import TEST_SEED_OFFSET, fmt_mean_se, mean_se
 from srmr_actors.experiments.prespecified import gait_visits, prespecified_policy
 from srmr_actors.experiments.runner import downsample, run_trial
-from srmr_actors.experiments.summaries import block_cell, block_edges, block_means, minus_twin
 from srmr_actors.experiments.scaffolding import GROWTH, growth_spec
+from srmr_actors.experiments.summaries import block_cell, block_edges, block_means, minus_twin
 from srmr_actors.policy import load_policy
 from srmr_actors.provenance import code_version
 from world.gait import preference_order
-
-from processes import in_group, wait_gone
 
 ROOT = Path(__file__).resolve().parents[1]
 CONDITIONS = {"stuck-table": 18, "scaffolding": 16, "aspect-ratio": 10}
@@ -488,7 +487,7 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
 def test_episodes_a_cut_short_actor_trial_checkpointed_count_as_done_not_as_this_sittings_progress(tmp_path):
     """The progress bar starts at them: counted as speed they made a resumed sitting's rate and
     time left wrong by orders of magnitude."""
-    from srmr_actors.launcher import split_ids
+    from srmr_actors.actors.launcher import split_ids
 
     plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
     trial = next(t for t in plan.pending if t.condition.key == "zenoh")

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from srmr_actors.actors.launcher import run_actors
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import train
-from srmr_actors.launcher import run_actors
-from srmr_actors.options import ActorOptions
+from srmr_actors.engine.blocks import train
+from srmr_actors.transport.options import ActorOptions
 
 pytestmark = pytest.mark.timeout(300)
 HERE = Path(__file__).parent

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import train
-from srmr_actors.evaluate import policy_chooser
-from srmr_actors.gaps import action_probs, decide, exp_table, sample_action
+from srmr_actors.engine.blocks import train
+from srmr_actors.engine.evaluate import policy_chooser
+from srmr_actors.learning.gaps import action_probs, decide, exp_table, sample_action
 from srmr_actors.streams import module_rng, world_rng
 from world import Lattice, rollout
 

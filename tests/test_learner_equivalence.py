@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import train
+from srmr_actors.engine.blocks import train
 from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play
 from srmr_actors.streams import world_rng
 

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from srmr_actors.agreement import PUSH_SUM, agree_sync, neighbor_csr, robust_push_sum_sync
-from srmr_actors.checkpoint import load_state, save_state
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import train
-from srmr_actors.learner import RobustPushSum
+from srmr_actors.engine.blocks import train
+from srmr_actors.engine.checkpoint import load_state, save_state
+from srmr_actors.learning.agreement import PUSH_SUM, agree_sync, neighbor_csr, robust_push_sum_sync
+from srmr_actors.learning.learner import RobustPushSum
 from srmr_actors.streams import lost_messages
 from tools.run import check_actor_config
 from world import shape_from_ascii

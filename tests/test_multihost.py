@@ -24,7 +24,7 @@ import pytest
 from netns import Lab, lab_or_skip
 
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import train
+from srmr_actors.engine.blocks import train
 from srmr_actors.policy import load_policy
 from srmr_actors.trace.reader import recording_summary
 from srmr_actors.transport.certs import make_certs

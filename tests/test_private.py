@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import zenoh
 
+from srmr_actors.actors.launcher import run_actors
 from srmr_actors.config import RunConfig
-from srmr_actors.launcher import run_actors
-from srmr_actors.options import ActorOptions
 from srmr_actors.policy import load_policy
 from srmr_actors.transport import keys
 from srmr_actors.transport.auth import Security, new_secret
 from srmr_actors.transport.config import zenoh_config
+from srmr_actors.transport.options import ActorOptions
 
 pytestmark = pytest.mark.timeout(300)
 SRMR = [sys.executable, "-m", "tools.cli"]

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from srmr_actors.actors.module_actor import OwnValues
 from srmr_actors.config import RunConfig
-from srmr_actors.module_actor import OwnValues
 from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play, theta_to_body, vector_to_body
 from srmr_actors.streams import world_rng
 from srmr_actors.transport.codec import Encoder, Reject, decode

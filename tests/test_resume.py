@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from srmr_actors.checkpoint import CHECKPOINT, load_state
+from srmr_actors.engine.checkpoint import CHECKPOINT, load_state
 from srmr_actors.policy import load_policy
 
 pytestmark = pytest.mark.timeout(600)
@@ -109,16 +109,16 @@ def test_run_killed_whole_and_resumed_ends_with_the_uninterrupted_theta(tmp_path
     assert not list(out.rglob("*.tmp"))
 
 
-TRIAL = ("import json; from srmr_actors.config import RunConfig; from srmr_actors.launcher import learn_over_zenoh; "
+TRIAL = ("import json; from srmr_actors.config import RunConfig; from srmr_actors.actors.launcher import learn_over_zenoh; "
          "learn_over_zenoh(RunConfig.from_dict(json.loads({cfg!r})), {out!r})")
 
 
 def test_actor_trial_cut_short_goes_on_from_its_checkpoint(tmp_path):
     """An experiment's trial over Zenoh killed mid-way resumes from its checkpoint, and counts the
     earlier sitting's wall time, when run again with the same setup."""
+    from srmr_actors.actors.launcher import RunFailed, learn_over_zenoh, resumable_episodes
     from srmr_actors.config import RunConfig
     from srmr_actors.files import read_csv_rows
-    from srmr_actors.launcher import RunFailed, learn_over_zenoh, resumable_episodes
 
     cfg = RunConfig(shape="3x2", episodes=300, steps=6, learner="agree-all", agreement="metropolis", rounds=2,
                     alpha=0.05, seed=3)
@@ -159,9 +159,9 @@ def test_actor_trial_cut_short_goes_on_from_its_checkpoint(tmp_path):
 def test_an_actor_trial_with_many_episodes_but_no_usable_checkpoint_is_refused_not_restarted(tmp_path, stored):
     """Starting over would delete its episodes (a half-copied or damaged trial): say so, touch nothing.
     A trial stored before a config field existed is still the same setup (that field at its default)."""
+    from srmr_actors.actors.launcher import RunFailed, learn_over_zenoh
     from srmr_actors.config import RunConfig
     from srmr_actors.files import write_csv, write_json
-    from srmr_actors.launcher import RunFailed, learn_over_zenoh
 
     cfg = RunConfig(shape="3x2", episodes=300, steps=6, learner="agree-all", agreement="metropolis", rounds=2,
                     alpha=0.05, seed=3)

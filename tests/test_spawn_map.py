@@ -9,9 +9,9 @@ import time
 from pathlib import Path
 
 import pytest
-
 from processes import alive, wait_gone
-from srmr_actors.trials import spawn_map
+
+from srmr_actors.engine.trials import spawn_map
 
 pytestmark = pytest.mark.procs
 
@@ -55,7 +55,7 @@ def test_a_worker_whose_parent_is_killed_outright_stops():
     here = Path(__file__).parent
     script = (f"import sys; sys.path.insert(0, {str(here)!r})\n"
               "from test_spawn_map import pid_then_sleep\n"
-              "from srmr_actors.trials import spawn_map\n"
+              "from srmr_actors.engine.trials import spawn_map\n"
               "spawn_map(pid_then_sleep, [(120.0,)], procs=1, progress=lambda pid: print(pid, flush=True),\n"
               "          on_result=print)\n")
     parent = subprocess.Popen([sys.executable, "-c", script], cwd=here.parent, stdout=subprocess.PIPE, text=True)

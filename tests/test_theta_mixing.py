@@ -3,11 +3,17 @@
 import numpy as np
 import pytest
 
-from srmr_actors.agreement import algorithm_code, agree_sync, mixing_matrix, neighbor_csr, second_eigenvalue
 from srmr_actors.config import THETA_ROUNDS_DEFAULT, RunConfig
-from srmr_actors.engine import mix_theta, train
-from srmr_actors.evaluate import evaluate_policy
-from srmr_actors.gaps import exp_table
+from srmr_actors.engine.blocks import Graph, Policy, Rounds, mix_theta, train
+from srmr_actors.engine.evaluate import evaluate_policy
+from srmr_actors.learning.agreement import (
+    agree_sync,
+    algorithm_code,
+    mixing_matrix,
+    neighbor_csr,
+    second_eigenvalue,
+)
+from srmr_actors.learning.gaps import exp_table
 from world import shape_from_spec
 
 LINE_AND_BLOCK = np.array([(0, 0), (1, 0), (2, 0), (3, 0), (0, 1), (1, 1), (2, 1), (1, 2)], dtype=np.int64)
@@ -20,8 +26,9 @@ def _mixed(theta, alg, rounds, first_round=0, dirty=None, frozen=None):
     dirty = np.ones(n_obs, np.bool_) if dirty is None else dirty
     frozen = np.zeros(n_obs, np.bool_) if frozen is None else frozen
     indptr, indices = neighbor_csr(LINE_AND_BLOCK)
-    mix_theta(theta, expt, dirty, frozen, indptr, indices, LINE_AND_BLOCK, algorithm_code(alg), rounds, first_round,
-              np.zeros((0, len(LINE_AND_BLOCK)), np.bool_))
+    no_loss = np.zeros((0, len(LINE_AND_BLOCK)), np.bool_)
+    mix_theta(Policy(theta, expt, frozen, dirty), Graph(indptr, indices, LINE_AND_BLOCK),
+              Rounds(algorithm_code(alg), rounds, first_round, 0.0, no_loss))
     np.testing.assert_array_equal(expt, exp_table(theta))  # the decision cache follows theta
     return theta
 

@@ -24,9 +24,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from srmr_actors.actors.launcher import run_actors
 from srmr_actors.config import RunConfig
-from srmr_actors.launcher import run_actors
-from srmr_actors.options import ActorOptions
 from srmr_actors.trace import DecoderFactory
 from srmr_actors.trace.export import export_json
 from srmr_actors.trace.info import trace_info
@@ -40,6 +39,7 @@ from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.codec import WORLD, decode
 from srmr_actors.transport.config import free_port, zenoh_config
 from srmr_actors.transport.messages import SCHEMAS
+from srmr_actors.transport.options import ActorOptions
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.procs]
 ROOT = Path(__file__).resolve().parents[1]

@@ -369,7 +369,7 @@ def test_corrupted_valid_payloads_only_ever_raise_reject(name: str, data: st.Dat
 def test_theta_rounds_carry_theta_of_either_sign_within_what_gaps_can_move_it() -> None:
     """Rounds from K on mix theta: negative entries pass, a poisoned 1e300 or a reward does not."""
     from srmr_actors.config import RunConfig
-    from srmr_actors.options import ActorOptions
+    from srmr_actors.transport.options import ActorOptions
 
     cfg = RunConfig(shape="3x2", episodes=10, steps=5, learner="agree-all", rounds=2, theta_rounds=1)
     bounds = ActorOptions().wire_bounds(cfg)

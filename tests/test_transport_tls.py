@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 from cryptography import x509
 
-from srmr_actors.network import router_session_config, session_config
-from srmr_actors.options import ActorOptions
 from srmr_actors.transport.access import role_grants, tls_access
 from srmr_actors.transport.bus import Bus
 from srmr_actors.transport.certs import Role, ids_label, load_certs, make_certs
 from srmr_actors.transport.config import Tls, free_port, zenoh_config
+from srmr_actors.transport.network import router_session_config, session_config
+from srmr_actors.transport.options import ActorOptions
 
 pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).parent.parent

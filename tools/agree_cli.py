@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from srmr_actors.agreement import mixing_matrix
+from srmr_actors.actors.launcher import RunFailed, agreement_history, run_actors
 from srmr_actors.config import RunConfig
-from srmr_actors.convergence import Convergence, convergence, second_eigenvalue_modulus
-from srmr_actors.launcher import RunFailed, agreement_history, run_actors
-from srmr_actors.options import ActorOptions
+from srmr_actors.learning.agreement import mixing_matrix
+from srmr_actors.learning.convergence import Convergence, convergence, second_eigenvalue_modulus
+from srmr_actors.transport.options import ActorOptions
 
 from .config_file import add_out_flags
 from .flags import add_actor_flags, add_flags, config_from_args, options_from_args

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from srmr_actors.bench import engine_speed, floor_rate
+from srmr_actors.engine.bench import engine_speed, floor_rate
 
 __all__ = ["bench", "shape_for"]
 

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
+from srmr_actors.actors.launcher import run_actors, split_ids
 from srmr_actors.config import RunConfig
 from srmr_actors.files import write_json
-from srmr_actors.launcher import run_actors, split_ids
-from srmr_actors.options import ActorOptions
 from srmr_actors.transport.certs import make_certs
 from srmr_actors.transport.config import Tls
+from srmr_actors.transport.options import ActorOptions
 from srmr_actors.transport.pingpong import measure_round_trip
 from srmr_actors.transport.skeleton import Pattern, run_skeleton
 

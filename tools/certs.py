@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from srmr_actors.actors.launcher import split_ids
 from srmr_actors.config import RunConfig
-from srmr_actors.launcher import split_ids
 from srmr_actors.transport.certs import ids_label, make_certs
 
 from .run import parse_ids

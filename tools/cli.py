@@ -8,7 +8,7 @@ import signal
 import sys
 
 from srmr_actors.config import IN_PROCESS_ACTIVATIONS
-from srmr_actors.options import ActorOptions
+from srmr_actors.transport.options import ActorOptions
 
 from .config_file import add_out_flags, apply_config_file
 from .flags import ACTOR_FLAGS, add_actor_flags, add_flags, config_from_args, options_from_args
@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parser = build_parser()  # imports every command's module: seconds on a busy machine
         args = parser.parse_args(argv)
-        from srmr_actors.launcher import RunFailed
+        from srmr_actors.actors.launcher import RunFailed
     except KeyboardInterrupt:  # Ctrl-C or kill before the command began: nothing to stop or write
         print("srmr: interrupted", file=sys.stderr)
         return 130

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from srmr_actors.config import RunConfig, complete_stored
-from srmr_actors.options import ActorOptions
+from srmr_actors.transport.options import ActorOptions
 
 __all__ = ["CONFIG_FIELDS", "OPTION_FIELDS", "add_out_flags", "apply_config_file", "read_config_file"]
 

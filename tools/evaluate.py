@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from srmr_actors.config import RunConfig
-from srmr_actors.evaluate import evaluate_gait, evaluate_policy
+from srmr_actors.engine.evaluate import evaluate_gait, evaluate_policy
 from srmr_actors.experiments.base import TEST_SEED_OFFSET
 from srmr_actors.policy import load_policy
 from world import shape_from_spec

@@ -7,9 +7,16 @@ import math
 from dataclasses import fields
 from pathlib import Path
 
-from srmr_actors.agreement import ALGORITHMS
-from srmr_actors.config import ACTIVATIONS, ALPHA_SCHEDULES, LEARNERS, MODES, THETA_ROUNDS_DEFAULT, RunConfig
-from srmr_actors.options import ON_DEATH, ActorOptions
+from srmr_actors.config import (
+    ACTIVATIONS,
+    ALGORITHMS,
+    ALPHA_SCHEDULES,
+    LEARNERS,
+    MODES,
+    THETA_ROUNDS_DEFAULT,
+    RunConfig,
+)
+from srmr_actors.transport.options import ON_DEATH, ActorOptions
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
 from .config_file import CONFIG_FIELDS, OPTION_FIELDS

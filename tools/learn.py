@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from srmr_actors.checkpoint import CHECKPOINT, TrainState, load_state, save_state
 from srmr_actors.config import RunConfig
-from srmr_actors.engine import TrainResult, check_in_process, train
-from srmr_actors.evaluate import evaluate_gait
+from srmr_actors.engine.blocks import TrainResult, check_in_process, train
+from srmr_actors.engine.checkpoint import CHECKPOINT, TrainState, load_state, save_state
+from srmr_actors.engine.evaluate import evaluate_gait
+from srmr_actors.engine.trials import run_trials
 from srmr_actors.files import check_writable, holding
 from srmr_actors.policy import load_policy, save_policy
-from srmr_actors.trials import run_trials
 from world.actions import N_ACTIONS
 
 from .results import claim_out, plot_curves, write_config, write_csv, write_json

@@ -11,10 +11,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from srmr_actors.config import RunConfig
-from srmr_actors.evaluate import evaluate_gait
-from srmr_actors.files import check_writable, holding
-from srmr_actors.launcher import (
+from srmr_actors.actors.launcher import (
     ActorRun,
     RunFailed,
     check_before_launch,
@@ -24,10 +21,13 @@ from srmr_actors.launcher import (
     serve_world_files,
     split_ids,
 )
-from srmr_actors.options import ActorOptions
-from srmr_actors.private import config_digest
-from srmr_actors.resume import resume_point
+from srmr_actors.actors.resume import resume_point
+from srmr_actors.config import RunConfig
+from srmr_actors.engine.evaluate import evaluate_gait
+from srmr_actors.files import check_writable, holding
 from srmr_actors.transport.auth import new_secret, read_secret_file, write_secret_file
+from srmr_actors.transport.options import ActorOptions
+from srmr_actors.transport.private import config_digest
 
 from .results import claim_out, plot_curves, write_config
 
@@ -278,7 +278,7 @@ def parse_ids(text: str) -> list[int]:
 
 def router(opts: ActorOptions) -> None:
     """A bare Zenoh router for runs spread over several hosts; runs until interrupted."""
-    from srmr_actors.network import router_session_config
+    from srmr_actors.transport.network import router_session_config
     from srmr_actors.transport.router import serve_router
 
     config = router_session_config(opts)

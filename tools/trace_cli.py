@@ -12,8 +12,8 @@ import json
 from pathlib import Path
 
 from srmr_actors.config import RunConfig
-from srmr_actors.options import ActorOptions
 from srmr_actors.trace.reader import Trace, read_trace, recording_summary
+from srmr_actors.transport.options import ActorOptions
 
 from .flags import add_actor_flags
 

@@ -7,7 +7,7 @@ import asyncio
 import json
 from pathlib import Path
 
-from srmr_actors.options import ActorOptions
+from srmr_actors.transport.options import ActorOptions
 
 from .flags import add_actor_flags
 

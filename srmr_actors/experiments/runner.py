@@ -29,14 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..actors.launcher import learn_over_zenoh, resumable_episodes
+from ..actors.metrics import read_metrics
 from ..config import RunConfig, same_setup
-from ..engine import train
-from ..evaluate import Evaluation, evaluate_policy
-from ..files import column_sum, read_csv_rows, write_atomic, write_csv, write_json
-from ..launcher import learn_over_zenoh, resumable_episodes
+from ..engine.blocks import train
+from ..engine.evaluate import Evaluation, evaluate_policy
+from ..engine.trials import pool_map, spawn_map
+from ..files import write_atomic, write_csv, write_json
 from ..policy import load_policy, save_policy
 from ..provenance import code_version
-from ..trials import pool_map, spawn_map
 from .base import (
     RECORD_VERSION,
     SCALES,
@@ -454,11 +455,9 @@ class UnderWay:
 def _under_way(plan: Plan) -> list[UnderWay]:
     found = []
     for t in plan.pending:
-        metrics = _run_dir(plan.out, t) / "metrics.csv"
-        if _on_actors(t) and metrics.exists():
-            rows = read_csv_rows(metrics)
-            if rows:
-                found.append(UnderWay(t, np.array([float(r["reward"]) for r in rows]), column_sum(rows, "wall_s")))
+        metrics = read_metrics(_run_dir(plan.out, t)) if _on_actors(t) else None
+        if metrics and metrics.episodes:
+            found.append(UnderWay(t, metrics.rewards, metrics.wall_s))
     return found
 
 

@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..config import RunConfig
-from ..evaluate import evaluate_gait
+from ..engine.evaluate import evaluate_gait
 from .base import TEST_SEED_OFFSET, Records, TrialRecord, mean_se
 
 __all__ = ["block_cell", "block_edges", "block_label", "block_means", "curve_runs", "gait_reference", "horizon_columns",

@@ -1,6 +1,6 @@
 """Activation models: who is asked when, and in which order answers move the lattice (docs/DESIGN.md §2).
 
-Each model is a strategy over a :class:`~.world_episode.WorldEpisode`, interchangeable the way an
+Each model is a strategy over an episode's :class:`Turns` (a :class:`~.world_episode.WorldEpisode`), interchangeable the way an
 agent-based model swaps its scheduler. ``play`` is a generator: each item it yields is a batch of
 observations to send; the driver sends them, lets answers come in (until the batch is answered or
 its deadline passes, or for a ``timed`` model until the next wall-clock tick) and resumes it, which
@@ -9,13 +9,32 @@ applies the answers and makes the next batch.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import TYPE_CHECKING
+from collections.abc import Collection, Iterator
+from typing import NamedTuple, Protocol
 
-if TYPE_CHECKING:
-    from .world_episode import Ask, WorldEpisode
+__all__ = ["ACTIVATIONS", "Activation", "Ask", "Free", "Sequential", "Snapshot", "Turns"]
 
-__all__ = ["ACTIVATIONS", "Activation", "Free", "Sequential", "Snapshot"]
+
+class Ask(NamedTuple):
+    """An observation message to send: module ``module``'s turn ``turn`` of timestep ``t``."""
+
+    module: int
+    t: int
+    body: dict
+
+
+class Turns(Protocol):
+    """What a model needs of an episode (the protocol's ``WorldEpisode`` is one)."""
+
+    steps: int
+    alive: Collection[int]
+
+    def draw_order(self) -> list[int]: ...
+    def ask(self, i: int, t: int, turn: int) -> Ask: ...
+    def apply(self, i: int) -> None: ...
+    def end_timestep(self) -> None: ...
+    def take_arrived(self) -> list[int]: ...
+    def forget_all(self) -> None: ...
 
 
 class Activation:
@@ -23,7 +42,7 @@ class Activation:
 
     timed = False
 
-    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+    def play(self, ep: Turns) -> Iterator[list[Ask]]:
         raise NotImplementedError
 
 
@@ -32,7 +51,7 @@ class Sequential(Activation):
 
     The thesis' synchronous turn-taking, and the in-process engine's semantics."""
 
-    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+    def play(self, ep: Turns) -> Iterator[list[Ask]]:
         for t in range(ep.steps):
             for turn, i in enumerate(ep.draw_order()):
                 if i in ep.alive:
@@ -45,7 +64,7 @@ class Snapshot(Activation):
     """Everyone observes the start-of-step lattice; answers are applied in the drawn order, each
     re-checked for legality on the lattice as it is by then."""
 
-    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+    def play(self, ep: Turns) -> Iterator[list[Ask]]:
         for t in range(ep.steps):
             asked = [i for i in ep.draw_order() if i in ep.alive]
             yield [ep.ask(i, t, turn) for turn, i in enumerate(asked)]
@@ -60,7 +79,7 @@ class Free(Activation):
 
     timed = True
 
-    def play(self, ep: WorldEpisode) -> Iterator[list[Ask]]:
+    def play(self, ep: Turns) -> Iterator[list[Ask]]:
         asks = [ep.ask(i, 0, 0) for i in sorted(ep.alive)]
         for tick in range(1, ep.steps + 1):
             yield asks

@@ -1,6 +1,6 @@
 """Agreement values on the wire and in a module process's inbox (docs/DESIGN.md §3, §4, §5).
 
-A module's agreement vector (laid out in :mod:`srmr_actors.agreement_vector`) holds its reward and
+A module's agreement vector (laid out in :mod:`srmr_actors.learning.agreement_vector`) holds its reward and
 its counter tables on every row; on the wire only the non-zero table entries travel. theta mixing's
 rounds follow an episode's K rounds on the same key, numbered K, K+1, ...; their vector is
 theta.flat, whose non-zero entries travel as the table part (``n_val``; ``e_val`` all zero). The
@@ -15,9 +15,9 @@ import numpy as np
 
 from world.actions import N_ACTIONS
 
-from ..agreement_vector import REWARD, WEIGHT, table_blocks, vector_length
 from ..config import RunConfig
-from ..transport.codec import Reject
+from ..learning.agreement_vector import REWARD, WEIGHT, table_blocks, vector_length
+from .reject import Reject
 
 __all__ = ["AgreementInbox", "body_to_theta", "body_to_vector", "table_size", "theta_to_body", "vector_to_body"]
 

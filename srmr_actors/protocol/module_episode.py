@@ -12,11 +12,11 @@ import numpy as np
 
 from world.actions import bits_mask
 
-from ..agreement import algorithm_code
 from ..config import RunConfig
-from ..learner import AgreementState, ModuleLearner, RobustPushSum, episode_vector
-from ..transport.codec import Reject
+from ..learning.agreement import algorithm_code
+from ..learning.learner import AgreementState, ModuleLearner, RobustPushSum, episode_vector
 from .inbox import AgreementInbox, table_size, theta_to_body, vector_to_body
+from .reject import Reject
 
 __all__ = ["Agreement", "ModuleCore", "READY_BODY", "ThetaMixing"]
 

@@ -16,22 +16,14 @@ from world import Lattice, turn_order
 from world.actions import N_ACTIONS
 
 from ..config import RunConfig
-from ..transport.codec import Reject
-from .activation import ACTIVATIONS
+from .activation import ACTIVATIONS, Ask
+from .reject import Reject
 
 __all__ = ["ALL_LEGAL", "Ask", "Reward", "WorldEpisode", "end_body", "skip_episodes", "start_body",
            "stop_body"]
 
 ALL_LEGAL = (1 << N_ACTIONS) - 1
 """The wire mask with every action legal (bit a is action a): what a module gets without pre-screening."""
-
-
-class Ask(NamedTuple):
-    """An observation message to send: module ``module``'s turn ``turn`` of timestep ``t``."""
-
-    module: int
-    t: int
-    body: dict
 
 
 class Reward(NamedTuple):

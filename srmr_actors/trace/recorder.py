@@ -16,11 +16,11 @@ from collections.abc import Callable
 from multiprocessing.context import BaseContext
 from pathlib import Path
 
-from srmr_actors.network import session_config
-from srmr_actors.options import ActorOptions
 from srmr_actors.parent_watch import stop_with_parent
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus, Inbox, Received
+from srmr_actors.transport.network import session_config
+from srmr_actors.transport.options import ActorOptions
 
 from .header import unpack
 from .writer import TraceWriter

@@ -17,10 +17,10 @@ from typing import NamedTuple
 import msgpack
 import numpy as np
 
-from srmr_actors.network import session_config
-from srmr_actors.options import ActorOptions
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
+from srmr_actors.transport.network import session_config
+from srmr_actors.transport.options import ActorOptions
 
 from .header import unpack
 from .keyexpr import key_filter

@@ -14,11 +14,12 @@ import math
 import threading
 from collections.abc import Container, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any
 
 import msgpack
 import numpy as np
 
+from ..protocol.reject import REJECT_KINDS, Reject, RejectKind
 from .keys import check_run
 
 __all__ = [
@@ -51,28 +52,10 @@ WORLD = -1
 HEADER_FIELDS = ("v", "run", "ep", "t", "src", "seq", "stamp")
 """Top-level map keys that belong to the header; body fields may not reuse them."""
 
-RejectKind = Literal["oversized", "msgpack", "schema", "version", "run", "sender", "episode", "range", "replay"]
-REJECT_KINDS: tuple[RejectKind, ...] = get_args(RejectKind)
-"""Why a message was refused, in the order decode checks them (``replay``: :class:`SeqGuard`, after)."""
-
 _INT_HEADER = ("ep", "t", "src", "seq", "stamp")
 
 Bound = int | float | str | None
 """A range bound: a number, the name of another int field of the message, or of a decode limit."""
-
-
-class Reject(ValueError):
-    """A received payload that must be ignored; ``kind`` says which rule it broke."""
-
-    def __init__(self, kind: RejectKind, detail: str) -> None:
-        if kind not in REJECT_KINDS:
-            raise ValueError(f"reject kind {kind!r} is unknown; use one of {REJECT_KINDS}")
-        super().__init__(kind, detail)  # both in args, so a Reject pickles across processes
-        self.kind: RejectKind = kind
-        self.detail = detail
-
-    def __str__(self) -> str:
-        return f"{self.kind}: {self.detail}"
 
 
 @dataclass(frozen=True)

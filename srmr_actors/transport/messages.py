@@ -9,7 +9,6 @@ table before adding the values in.
 from __future__ import annotations
 
 import math
-
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType

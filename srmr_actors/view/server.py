@@ -23,10 +23,10 @@ from typing import Any
 import zenoh
 from aiohttp import web
 
-from srmr_actors.network import session_config
-from srmr_actors.options import ActorOptions
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
+from srmr_actors.transport.network import session_config
+from srmr_actors.transport.options import ActorOptions
 from world.render import PALETTE
 
 from .state import ViewState

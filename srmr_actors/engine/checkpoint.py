@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig
-from .files import write_atomic
+from ..config import RunConfig
+from ..files import write_atomic
 
 __all__ = ["TrainState", "save_state", "load_state", "CHECKPOINT"]
 

@@ -10,11 +10,11 @@ import numpy as np
 
 from world.actions import N_ACTIONS, bits_mask
 
+from ..config import RunConfig
+from ..streams import module_rng
 from .agreement import ALGORITHMS, PAIRWISE, PUSH_SUM, mix, mixing_weights, pairwise_partner
 from .agreement_vector import REWARD, WEIGHT, pack, table_blocks, vector_length
-from .config import RunConfig
 from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
-from .streams import module_rng
 
 __all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "episode_vector", "warm_up"]
 

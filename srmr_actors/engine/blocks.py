@@ -22,15 +22,15 @@ from world import kernels as K
 from world.actions import N_ACTIONS
 from world.lattice import rule_code, support_code
 
-from .agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code, robust_push_sum_sync
-from .agreement_vector import REWARD, pack, unpack, vector_length
+from ..config import IN_PROCESS_ACTIVATIONS, RunConfig
+from ..learning.agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code, robust_push_sum_sync
+from ..learning.agreement_vector import REWARD, pack, unpack, vector_length
+from ..learning.gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
+from ..streams import lost_messages, module_rng, world_rng
 from .checkpoint import TrainState
-from .config import IN_PROCESS_ACTIVATIONS, RunConfig
-from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
-from .streams import lost_messages, module_rng, world_rng
 
 __all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board", "Policy", "Rules", "Learning", "Draws",
-           "BlockOut"]
+           "BlockOut", "Graph", "Rounds"]
 
 CENTRALIZED, LOCAL, AGREE_REWARD, AGREE_ALL = 0, 1, 2, 3
 LEARNER_CODES = {"centralized": CENTRALIZED, "local": LOCAL, "agree-reward": AGREE_REWARD, "agree-all": AGREE_ALL}
@@ -122,6 +122,27 @@ class BlockOut(NamedTuple):
     rewards: np.ndarray
     agree_error: np.ndarray
     agree_rounds: np.ndarray
+
+
+class Graph(NamedTuple):
+    """Who neighbours whom in this episode's final lattice (CSR rows ``indptr``, ``indices``) and where
+    the modules are (``pos`` (N, 2): pairwise agreement picks partners by position)."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    pos: np.ndarray
+
+
+class Rounds(NamedTuple):
+    """One agreement's schedule: the algorithm code, K rounds, the number of the first (pairwise
+    partners rotate with it), the epsilon stop (0: none), and the lost messages (K rows, or 0 without
+    loss: then push-sum runs as robust push-sum)."""
+
+    alg: int
+    rounds: int
+    first_round: int
+    eps: float
+    lost: np.ndarray
 
 
 class Counters(NamedTuple):
@@ -230,9 +251,12 @@ def _csr_from_grid(grid, ox, oy, pos):
 
 
 @njit(cache=True)
-def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used, lost):
-    """Agree on the rows of X. Push-sum carries a weight as an extra last column and estimates s / w;
-    with lost messages (``lost`` has K rows) it runs as robust push-sum."""
+def _agree(X, graph, sched, used):
+    """Agree on the rows of X over ``graph`` as ``sched`` (a :class:`Rounds`) says; ``used[0]`` gets the
+    rounds run. Push-sum carries a weight as an extra last column and estimates s / w; with lost
+    messages it runs as robust push-sum."""
+    indptr, indices, pos = graph
+    alg, rounds, first_round, eps, lost = sched
     n, m = X.shape
     if alg != PUSH_SUM:
         return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4), first_round, eps, used)
@@ -256,10 +280,12 @@ def _agree(X, indptr, indices, pos, alg, rounds, first_round, eps, used, lost):
 
 
 @njit(cache=True)
-def mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, rounds, first_round, lost) -> None:
-    """theta mixing (docs/DESIGN.md §3): ``rounds`` agreement rounds on the modules' theta tables, over
-    the rows some module has changed (``dirty``; the others are still equal everywhere), frozen rows
-    left alone. Pairwise agreement pairs by round first_round + m; ``lost`` as for :func:`_agree`."""
+def mix_theta(policy, graph, sched) -> None:
+    """theta mixing (docs/DESIGN.md §3): ``sched.rounds`` agreement rounds on the modules' theta tables,
+    over the rows some module has changed (``policy.dirty``; the others are still equal everywhere),
+    frozen rows left alone; ``sched`` as for :func:`_agree` (no epsilon stop)."""
+    theta, expt, frozen, dirty = policy
+    rounds = sched.rounds
     n, n_obs, n_act = theta.shape
     rows = np.empty(n_obs, dtype=np.int64)
     nr = 0
@@ -274,7 +300,7 @@ def mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, rounds, fir
         for u in range(nr):
             for a in range(n_act):
                 X[i, u * n_act + a] = theta[i, rows[u], a]
-    est = _agree(X, indptr, indices, pos, alg, rounds, first_round, 0.0, np.zeros(1, dtype=np.int64), lost)
+    est = _agree(X, graph, sched, np.zeros(1, dtype=np.int64))
     for i in range(n):
         for u in range(nr):
             o = rows[u]
@@ -359,15 +385,16 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> t
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * r[i], frozen)
         return 0.0, 0
-    pos, alg = board.pos, learning.alg
-    indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, pos)
+    indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, board.pos)
+    graph = Graph(indptr, indices, board.pos)
     used = np.zeros(1, dtype=np.int64)
-    lost_k, lost_m = lost[:min(lost.shape[0], learning.rounds)], lost[min(lost.shape[0], learning.rounds):]
+    k = min(lost.shape[0], learning.rounds)
+    sched = Rounds(learning.alg, learning.rounds, 0, learning.eps, lost[:k])
     if learning.learner == AGREE_REWARD:
         X = np.empty((n, 1))
         for i in range(n):
             X[i, REWARD] = r[i]
-        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used, lost_k)
+        est = _agree(X, graph, sched, used)
         for i in range(n):
             gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * est[i, REWARD], frozen)
             for k in range(n_rows[i]):
@@ -387,13 +414,13 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> t
         X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
         for i in range(n):
             pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
-        est = _agree(X, indptr, indices, pos, alg, learning.rounds, 0, learning.eps, used, lost_k)
+        est = _agree(X, graph, sched, used)
         n_hat, e_hat = hat
         for i in range(n):
             unpack(est[i], urows, nu, n_hat, e_hat)
             gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, REWARD], n), frozen)
-    mix_theta(theta, expt, dirty, frozen, indptr, indices, pos, alg, learning.theta_rounds,
-              episode * learning.theta_rounds, lost_m)
+    m = learning.theta_rounds
+    mix_theta(policy, graph, Rounds(learning.alg, m, episode * m, 0.0, lost[k:]))
     return _max_error(est, mean_r), used[0]
 
 

@@ -6,11 +6,11 @@ import json
 import math
 from dataclasses import asdict, dataclass, replace
 
-from .config import RunConfig
-from .transport.config import check_endpoints
-from .transport.keys import check_run
-from .transport.messages import WireBounds
-from .transport.shim import parse_delay
+from ..config import RunConfig
+from .config import check_endpoints
+from .keys import check_run
+from .messages import WireBounds
+from .shim import parse_delay
 
 __all__ = ["ActorOptions", "ON_DEATH"]
 
@@ -97,8 +97,8 @@ class ActorOptions:
 
     def fresh(self) -> "ActorOptions":
         """These options under a fresh run id, on a free loopback port (docs/DESIGN.md §5)."""
+        from .config import free_port
         from .private import fresh_run_id
-        from .transport.config import free_port
 
         return self.replace(run=fresh_run_id(), endpoint=f"tcp/127.0.0.1:{free_port()}")
 

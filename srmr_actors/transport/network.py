@@ -20,11 +20,11 @@ from collections.abc import Sequence
 
 import zenoh
 
+from .access import tls_access
+from .auth import Security
+from .certs import Role, RunCerts, load_certs
+from .config import Tls, zenoh_config
 from .options import ActorOptions
-from .transport.access import tls_access
-from .transport.auth import Security
-from .transport.certs import Role, RunCerts, load_certs
-from .transport.config import Tls, zenoh_config
 
 __all__ = ["role_of", "router_session_config", "session_config"]
 

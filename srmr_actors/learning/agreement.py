@@ -16,14 +16,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..config import ALGORITHMS as _NAMES
+
 __all__ = [
     "ALGORITHMS", "NEIGHBORS", "METROPOLIS", "PAIRWISE", "PUSH_SUM", "EXACT", "algorithm_code",
     "pairwise_partner", "mixing_weights", "mix", "agree_sync", "robust_push_sum_sync", "mixing_matrix", "neighbor_csr", "second_eigenvalue",
 ]
 
 NEIGHBORS, METROPOLIS, PAIRWISE, PUSH_SUM, EXACT = 0, 1, 2, 3, 4
-ALGORITHMS = {"neighbors": NEIGHBORS, "metropolis": METROPOLIS, "pairwise": PAIRWISE,
-              "push-sum": PUSH_SUM, "exact": EXACT}
+ALGORITHMS = dict(zip(_NAMES, (NEIGHBORS, METROPOLIS, PAIRWISE, PUSH_SUM, EXACT), strict=True))
+"""Each algorithm's code in the compiled kernels, by its name in config.ALGORITHMS."""
 
 
 def algorithm_code(name: str) -> int:

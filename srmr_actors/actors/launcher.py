@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig, same_setup
-from .files import module_part
-from .options import ActorOptions
-from .parent_watch import stop_with_parent
+from ..config import RunConfig, same_setup
+from ..files import module_part
+from ..parent_watch import stop_with_parent
+from ..transport.options import ActorOptions
 
 __all__ = ["ActorRun", "RunFailed", "run_actors", "collect", "check_before_launch", "serve_world_files", "host_modules_files", "split_ids", "world_process", "modules_process", "merge_parts",
            "agreement_history", "learn_over_zenoh", "resumable_episodes"]
@@ -86,9 +86,10 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
                       secret: str | None = None, resume=None) -> str:
     """Run the world service, writing metrics.csv and world.json as it goes (and when stopped);
     returns why it stopped, or raises RunFailed (endpoint taken, timeouts, results not writable)."""
-    from .files import append_csv, write_json
+    from ..files import append_csv, write_json
+    from ..transport.config import listen_refusal
+    from .metrics import metrics_columns
     from .resume import save_world_checkpoint
-    from .transport.config import listen_refusal
     from .world_service import serve_world
 
     refusal = None if opts.router else listen_refusal(opts.listen or opts.endpoint, tls=bool(opts.tls))
@@ -102,13 +103,7 @@ def serve_world_files(cfg: RunConfig, opts: ActorOptions, out: str | Path, agree
         written = state.get("written", 0)
         fresh = not 0 < written <= len(recs)  # a new file, or records replaced (a resumed world)
         new = recs if fresh else recs[written:]
-        append_csv(out_dir / "metrics.csv", {
-            "episode": [r.episode for r in new], "reward": [r.reward for r in new],
-            "agreed_reward": [r.agreed_reward for r in new], "wall_s": [r.wall_s for r in new],
-            "play_s": [r.play_s for r in new], "agree_s": [r.agree_s for r in new],
-            "module_messages": [r.module_msgs for r in new], "agree_messages": [r.agree_msgs for r in new],
-            "missed_turns": [r.missed for r in new], "alive": [r.alive for r in new],
-        }, fresh=fresh)
+        append_csv(out_dir / "metrics.csv", metrics_columns(new), fresh=fresh)
         state["written"] = len(recs)
         write_json(out_dir / "world.json", {
             "episodes_done": len(recs), "stop_reason": world.stop_reason, "rejects": world.rejects.as_dict(),
@@ -231,11 +226,11 @@ class ActorRun:
 
 async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], None], stop: asyncio.Event,
                           secret: str | None) -> None:
-    from .network import session_config
-    from .transport import keys
-    from .transport.bus import Bus
-    from .transport.codec import WORLD, Reject, decode
-    from .transport.messages import CTL
+    from ..transport import keys
+    from ..transport.bus import Bus
+    from ..transport.codec import WORLD, Reject, decode
+    from ..transport.messages import CTL
+    from ..transport.network import session_config
 
     async with Bus(session_config(opts, "recorder", secret=secret)) as bus:
         inbox = bus.subscribe(keys.world_ctl(opts.run))
@@ -252,8 +247,8 @@ async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], Non
 def check_before_launch(opts: ActorOptions, out: Path) -> None:
     """What would fail later, refused now with one line and before any process starts: a bad or
     taken endpoint, a results directory that cannot be written."""
-    from .files import check_writable
-    from .transport.config import listen_refusal
+    from ..files import check_writable
+    from ..transport.config import listen_refusal
 
     # ValueError for tls/... (without --tls), localhost, port 174813; through a router the world listens nowhere
     refusal = None if opts.router else listen_refusal(opts.listen or opts.endpoint, tls=bool(opts.tls))
@@ -288,8 +283,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     Whatever ends the run, the results of every completed episode are written; a part that failed
     is named in ``ActorRun.failure`` (KeyboardInterrupt is re-raised after the results are written).
     """
-    from .files import drop_partial_writes
-    from .transport.auth import new_secret
+    from ..files import drop_partial_writes
+    from ..transport.auth import new_secret
 
     out = Path(out)
     check_before_launch(opts, out)
@@ -311,7 +306,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     # --trace: the module processes bootstrap through the recorder's listener (trace/recorder.py)
     trace_listen = None
     if trace is not None:
-        from .transport.config import free_port
+        from ..transport.config import free_port
 
         trace_listen = f"tcp/127.0.0.1:{free_port()}"
     mods_opts = opts if trace_listen is None else opts.replace(endpoint=trace_listen)
@@ -325,7 +320,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     # -- trace (docs/DESIGN.md §6): the recorder reaches the world, then the modules bootstrap through it --
     recorder = None
     if trace is not None:
-        from .trace.recorder import RecorderProcess
+        from ..trace.recorder import RecorderProcess
 
         try:
             recorder = RecorderProcess(ctx, trace, opts, trace_listen,
@@ -372,7 +367,7 @@ def _mesh(opts: ActorOptions, procs: int) -> list[str]:
     endpoints to connect to, so the mesh does not depend on gossip (a router run needs neither)."""
     if opts.router or opts.listen:
         return [opts.to_json()] * procs
-    from .transport.config import free_port
+    from ..transport.config import free_port
 
     host = "127.0.0.1"
     listens = [f"tcp/{host}:{free_port()}" for _ in range(procs)]
@@ -459,8 +454,9 @@ def collect(cfg: RunConfig, out: Path, seconds: float | None = None, extra: dict
             failure: str = "") -> ActorRun:
     """Merge out/parts/ into out/policy.npz and the modules' counts into world.json, whatever ended
     the run; ``seconds`` defaults to the sum of the episodes' wall times."""
-    from .files import column_sum, read_csv_rows, write_json
-    from .policy import save_policy
+    from ..files import write_json
+    from ..policy import save_policy
+    from .metrics import read_metrics
 
     world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
     theta = None
@@ -480,13 +476,12 @@ def collect(cfg: RunConfig, out: Path, seconds: float | None = None, extra: dict
     world.update(extra or {})
     if world:
         write_json(out / "world.json", world)
-    rows = read_csv_rows(out / "metrics.csv") if (out / "metrics.csv").exists() else []
-    rewards = np.array([float(r["reward"]) for r in rows])
+    metrics = read_metrics(out)
     if seconds is None:
-        seconds = column_sum(rows, "wall_s")
+        seconds = metrics.wall_s
     files = tuple(name for name in ("config.json", "metrics.csv", "policy.npz", "world.json")
                   if (out / name).exists())
-    return ActorRun(out, theta, rewards, world.get("stop_reason", ""), world, seconds, failure, files)
+    return ActorRun(out, theta, metrics.rewards, world.get("stop_reason", ""), world, seconds, failure, files)
 
 
 def agreement_history(out: str | Path) -> np.ndarray:
@@ -503,7 +498,8 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
     when it is run again with the same setup (``trial.json`` in ``out`` says which); the result's
     ``world`` then holds ``resumed_from_episode`` and ``resumed_s`` (the wall time of the
     earlier sittings' episodes, from metrics.csv). ``progress`` counts only this sitting's episodes."""
-    from .files import column_sum, read_csv_rows, write_json
+    from ..files import write_json
+    from .metrics import read_metrics
     from .resume import resume_point
 
     out = Path(out)
@@ -518,7 +514,7 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
         except ValueError as exc:
             # cut short before every part checkpointed: start over, unless that would throw away
             # more than the first checkpoints' worth of episodes (a damaged or half-copied trial)
-            learned = len(read_csv_rows(out / "metrics.csv")) if (out / "metrics.csv").exists() else 0
+            learned = read_metrics(out).episodes
             if learned > 2 * opts.checkpoint_every:
                 raise RunFailed(f"{exc}, but metrics.csv holds {learned} episodes: not starting over "
                                 "over them; restore its checkpoints, or remove it to start that trial over") from None
@@ -529,7 +525,7 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
         out.mkdir(parents=True)
         write_json(out / "trial.json", setup)
     else:
-        earlier = column_sum(read_csv_rows(out / "metrics.csv", point.episode), "wall_s")
+        earlier = read_metrics(out, point.episode).wall_s
     counted = point.episode if point else 0  # episodes of earlier sittings: not this one's progress
 
     def count_to(episodes: int) -> None:

@@ -11,9 +11,9 @@ from numba import njit
 from world.actions import N_ACTIONS
 from world.observation import N_MOORE
 
-from .config import RunConfig
-from .engine import train
-from .gaps import decide, exp_table
+from ..config import RunConfig
+from ..learning.gaps import decide, exp_table
+from .blocks import train
 
 __all__ = ["EngineSpeed", "floor_rate", "engine_speed"]
 

@@ -22,20 +22,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig
-from .files import module_part, write_atomic
-from .learner import warm_up
-from .network import session_config
-from .options import ActorOptions
-from .private import config_digest
-from .protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore, ThetaMixing
+from ..config import RunConfig
+from ..files import module_part, write_atomic
+from ..learning.learner import warm_up
+from ..protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore, ThetaMixing
+from ..streams import shim_seed
+from ..transport import keys
+from ..transport.bus import Bus, Received
+from ..transport.codec import WORLD, Message, Reject, RejectCounter, SeqGuard, decode
+from ..transport.messages import AGREE, CTL, OBS, REWARD
+from ..transport.network import session_config
+from ..transport.options import ActorOptions
+from ..transport.private import config_digest
+from ..transport.shim import Shim, parse_delay
 from .resume import restore_modules, save_modules_checkpoint
-from .streams import shim_seed
-from .transport import keys
-from .transport.bus import Bus, Received
-from .transport.codec import WORLD, Message, Reject, RejectCounter, SeqGuard, decode
-from .transport.messages import AGREE, CTL, OBS, REWARD
-from .transport.shim import Shim, parse_delay
 from .waiting import wait_until
 
 __all__ = ["ModuleActor", "ModuleHost", "JoinRefused", "host_modules"]

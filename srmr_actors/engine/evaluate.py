@@ -11,10 +11,10 @@ from world import Lattice, Shape, reference_action, rollout
 from world.actions import N_ACTIONS
 from world.episode import STUCK_WINDOW, Rollout
 
-from .agreement import second_eigenvalue
-from .config import AGREEING, RunConfig
-from .gaps import decide, exp_table
-from .streams import module_rng, world_rng
+from ..config import AGREEING, RunConfig
+from ..learning.agreement import second_eigenvalue
+from ..learning.gaps import decide, exp_table
+from ..streams import module_rng, world_rng
 
 __all__ = ["Evaluation", "evaluate_policy", "evaluate_gait", "policy_chooser"]
 

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .files import module_part, read_csv_rows, write_atomic
+from ..files import module_part, write_atomic
+from .metrics import read_records
 
 __all__ = ["ResumePoint", "resume_point", "save_world_checkpoint", "save_modules_checkpoint", "restore_world",
            "restore_modules", "KEEP"]
@@ -88,25 +89,19 @@ def resume_point(out: Path, blocks: list[list[int]]) -> ResumePoint:
 def restore_world(world, point: ResumePoint) -> None:
     """Put a fresh WorldService where the checkpointed one was; its records are metrics.csv's first
     rows (written before the checkpoint), so the checkpoint itself stays small."""
-    from .world_service import EpisodeRecord
-
     state = json.loads(point.world.read_text())
     world.ep = state["episode"]
     world.rng.bit_generator.state = state["rng"]
-    rows = read_csv_rows(point.world.parent.parent / "metrics.csv", world.ep)
-    if len(rows) != world.ep:
-        raise ValueError(f"metrics.csv holds {len(rows)} episodes, the checkpoint {world.ep}")
-    turns = world.cfg.steps * world.n
-    world.records = [EpisodeRecord(int(r["episode"]), float(r["reward"]), float(r["agreed_reward"]),
-                                   float(r["wall_s"]), float(r["play_s"]), float(r["agree_s"]),
-                                   int(r["module_messages"]), int(r["agree_messages"]), turns,
-                                   int(r["missed_turns"]), int(r["alive"])) for r in rows]
+    records = read_records(point.world.parent.parent / "metrics.csv", world.ep, world.cfg.steps * world.n)
+    if len(records) != world.ep:
+        raise ValueError(f"metrics.csv holds {len(records)} episodes, the checkpoint {world.ep}")
+    world.records = records
     world.module_sent = {int(k): v for k, v in state["module_sent"].items()}
 
 
 def restore_modules(host, path: Path, episode: int) -> None:
     """Put a fresh ModuleHost's modules where the checkpointed ones were."""
-    from .gaps import exp_table
+    from ..learning.gaps import exp_table
 
     with np.load(path, allow_pickle=False) as data:
         ids = [int(i) for i in data["ids"]]

@@ -12,9 +12,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .config import RunConfig
-from .engine import TrainResult, train
-from .parent_watch import stop_with_parent
+from ..config import RunConfig
+from ..parent_watch import stop_with_parent
+from .blocks import TrainResult, train
 
 __all__ = ["run_trials", "pool_map", "spawn_map"]
 

@@ -18,46 +18,29 @@ import contextlib
 import logging
 import threading
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from world import Lattice
 
-from .config import RunConfig
-from .network import session_config
-from .options import ActorOptions
-from .private import config_digest
-from .protocol import WorldEpisode, end_body, start_body, stop_body
+from ..config import RunConfig
+from ..protocol import WorldEpisode, end_body, start_body, stop_body
+from ..streams import world_rng
+from ..transport import keys
+from ..transport.bus import Bus, Outbox, Received
+from ..transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
+from ..transport.messages import ACT, STATS
+from ..transport.network import session_config
+from ..transport.options import ActorOptions
+from ..transport.private import config_digest
+from ..view.feed import FrameFeed
+from .metrics import EpisodeRecord
 from .resume import ResumePoint, restore_world
-from .streams import world_rng
-from .transport import keys
-from .transport.bus import Bus, Outbox, Received
-from .transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
-from .transport.messages import ACT, STATS
-from .view.feed import FrameFeed
 from .waiting import wait_until
 
-__all__ = ["WorldService", "EpisodeRecord", "serve_world"]
+__all__ = ["WorldService", "serve_world"]
 
 log = logging.getLogger("srmr.world")
-
-
-@dataclass
-class EpisodeRecord:
-    """One row of metrics.csv."""
-
-    episode: int
-    reward: float
-    agreed_reward: float
-    wall_s: float
-    play_s: float
-    agree_s: float
-    module_msgs: int
-    agree_msgs: int
-    turns: int
-    missed: int
-    alive: int
 
 
 class WorldService:

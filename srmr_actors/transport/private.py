@@ -11,7 +11,7 @@ import hashlib
 import json
 import secrets
 
-from .config import RunConfig
+from ..config import RunConfig
 
 __all__ = ["fresh_run_id", "config_digest"]
 
