@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
+import re
 from dataclasses import asdict, dataclass, fields, replace
 
 from world import Shape, shape_from_spec
@@ -11,7 +13,9 @@ from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 from world.observation import n_observations
 
 __all__ = ["RunConfig", "complete_stored", "same_setup", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS",
-           "IN_PROCESS_ACTIVATIONS", "MODES", "ALPHA_SCHEDULES", "ALGORITHMS"]
+           "IN_PROCESS_ACTIVATIONS", "MODES", "ALPHA_SCHEDULES", "ALGORITHMS", "MAX_MODULES",
+           "ACTOR_MAX_MODULES", "MAX_EPISODES", "MAX_STEPS", "MAX_ROUNDS", "MAX_ALPHA", "MAX_PROCS", "check_procs", "check_types",
+           "Delay", "ExpDelay", "FixedDelay", "UniformDelay", "parse_delay"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
 ALGORITHMS = ("neighbors", "metropolis", "pairwise", "push-sum", "exact")
@@ -20,6 +24,9 @@ ACTIVATIONS = ("sequential", "snapshot", "free")
 IN_PROCESS_ACTIVATIONS = ACTIVATIONS[:2]
 """The turn models the in-process engine plays (free turns happen on wall-clock ticks: actors only)."""
 MODES = ("sync", "async")
+ROUND_DEADLINE_S = 2.0
+"""How long a module waits for its neighbours' values of a round before it mixes what it has
+(the actors' default round deadline, and async agreement's in virtual seconds)."""
 ALPHA_SCHEDULES = ("const", "inv")
 #: the learners that agree with their lattice neighbours, and may mix theta with them after each update (docs/DESIGN.md §3)
 AGREEING = ("agree-reward", "agree-all")
@@ -27,6 +34,58 @@ AGREEING = ("agree-reward", "agree-all")
 THETA_ROUNDS_DEFAULT = 1
 #: what a stored config that lacks a field ran with (the field came later; its default may differ)
 _BEFORE_FIELD = {"theta_rounds": 0}
+#: size limits of a config, far above real work (the thesis' robots have 15 to 20 modules, T = 50, 100,000
+#: episodes) and below what would run for hours before its first episode ends or fill the memory
+MAX_MODULES = 10_000
+"""Modules of a shape or growth stage (the in-process engine plays about 5 episodes a second at 10,000)."""
+ACTOR_MAX_MODULES = 500
+"""Modules of an actor run: one asyncio actor and its messages per module; on 2 cores 500 modules play an
+episode in about 50 s, while 1,024 miss the default 30 s end-of-episode barrier."""
+MAX_EPISODES = 10_000_000
+MAX_STEPS = 10_000
+MAX_ROUNDS = 10_000
+"""Agreement rounds, theta rounds and staleness per episode."""
+MAX_ALPHA = 1000.0
+"""Largest learning rate: one step of a larger one already makes the softmax a hard choice."""
+MAX_PROCS = 256
+"""Processes of a run's trials or module actors."""
+
+
+def check_procs(procs: object, what: str = "processes") -> int:
+    """A process count, 1 to MAX_PROCS, or ValueError: one rule for trials and module processes."""
+    if isinstance(procs, bool) or not isinstance(procs, numbers.Integral) or not 1 <= procs <= MAX_PROCS:
+        raise ValueError(f"procs {procs!r}: need a whole number of {what}, 1 to {MAX_PROCS}")
+    return int(procs)
+
+
+def check_types(obj: object) -> None:
+    """Refuse (ValueError) a dataclass field whose value is not of its default's kind: a whole number for
+    an int, a finite number for a float (no nan or inf); numpy numbers become Python ones, as JSON needs."""
+    for f in fields(obj):
+        value, default = getattr(obj, f.name), f.default
+        if value is None and default is None:  # None: a default that depends on other fields
+            continue
+        want = int if default is None else type(default)
+        if want is int:
+            ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        elif want is float:
+            ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+        else:
+            ok = isinstance(value, want)
+        if not ok:
+            kind = {int: "a whole number", float: "a finite number"}.get(want, f"a {want.__name__}")
+            raise ValueError(f"{f.name.replace('_', '-')} {value!r}: need {kind}")
+        if want is int or (want is float and not isinstance(value, (int, float))):
+            object.__setattr__(obj, f.name, want(value))
+
+
+def _sized_shape(spec: str) -> Shape:
+    """The shape ``spec`` names, refused before it is built if it has more than MAX_MODULES modules."""
+    rect = re.fullmatch(r"\s*(\d+)x(\d+)\s*", spec)
+    n = int(rect[1]) * int(rect[2]) if rect else spec.count("#")
+    if n > MAX_MODULES:
+        raise ValueError(f"shape {spec.strip()[:40]!r} has {n:,} modules; srmr takes at most {MAX_MODULES:,}")
+    return shape_from_spec(spec)
 
 
 def complete_stored(data: dict) -> dict:
@@ -51,12 +110,14 @@ class RunConfig:
 
     shape: str = "5x3"
     """Initial shape: WxH, or ASCII art ('#' module, '.' empty, 'X' terrain; bottom line y = 0)."""
-    episodes: int = 20000
-    """Learning episodes in total (over all growth stages)."""
+    episodes: int = 200
+    """Learning episodes in total (over all growth stages); the default is the quick start's run
+    (a minute or two over Zenoh), the results pages learn for 20,000 to 100,000."""
     steps: int = 50
     """Timesteps per episode (T)."""
-    learner: str = "centralized"
-    """centralized | local | agree-reward | agree-all (docs/DESIGN.md §3)."""
+    learner: str = "agree-all"
+    """centralized | local | agree-reward | agree-all (docs/DESIGN.md §3); the default is one both
+    engines run, and with theta mixing it learns about as well as centralized (docs/LEARNING.md)."""
     agreement: str = "metropolis"
     """Agreement algorithm for the agree-* learners (docs/DESIGN.md §4)."""
     rounds: int = 10
@@ -73,12 +134,21 @@ class RunConfig:
     agree_eps: float = 0.0
     """Stop agreeing once a round changes the reward estimate by less than this (0: never early)."""
     agree_loss: float = 0.0
-    """In-process engine: the chance that a module's agreement message of a round reaches none of its
-    neighbours; push-sum then runs as robust push-sum (over Zenoh the shim's loss does this)."""
+    """In-process engine: the chance that an agreement message is lost. Sync mode: a module's message
+    of a round reaches none of its neighbours, and push-sum runs as robust push-sum; async mode: each
+    link loses each message on its own (over Zenoh the shim's loss does this)."""
+    agree_delay: str = "0"
+    """In-process async mode: each agreement message's delay in virtual seconds, a distribution as the
+    shim's --delay (0, 2ms, uniform:1ms:5ms, exp:2ms), drawn per link (over Zenoh the shim delays)."""
+    round_time: str = "1ms"
+    """In-process async mode: each module's compute time per agreement round, in virtual seconds, a
+    distribution like agree_delay. Not 0 by default: with no compute time only the ratios of delays
+    decide the order of events, so every delay scale would give the same run."""
     activation: str = "sequential"
     """Turn model of the actor engine: sequential, snapshot or free."""
     alpha: float = 0.002
-    """GAPS learning rate."""
+    """GAPS learning rate; the default is the best of docs/LEARNING.md's sweep at 20,000 episodes, the
+    rate of every result there (larger rates climb faster, then freeze into poorer gaits)."""
     alpha_schedule: str = "const"
     """const, or inv: alpha / (1 + episode / alpha_tau)."""
     alpha_tau: float = 10000.0
@@ -99,33 +169,43 @@ class RunConfig:
             if not ok:
                 raise ValueError(msg)
 
-        need(self.episodes >= 1, f"episodes {self.episodes}: need at least 1")
-        need(self.steps >= 1, f"steps {self.steps}: need at least 1")
+        check_types(self)
+        need(1 <= self.episodes <= MAX_EPISODES, f"episodes {self.episodes}: need 1 to {MAX_EPISODES:,}")
+        need(1 <= self.steps <= MAX_STEPS, f"steps {self.steps}: need 1 to {MAX_STEPS:,}")
         need(self.learner in LEARNERS, f"learner {self.learner!r}: use one of {', '.join(LEARNERS)}")
         need(self.agreement in ALGORITHMS, f"agreement {self.agreement!r}: use one of {', '.join(ALGORITHMS)}")
-        need(self.rounds >= 0, f"rounds {self.rounds}: need 0 or more")
+        need(0 <= self.rounds <= MAX_ROUNDS, f"rounds {self.rounds}: need 0 to {MAX_ROUNDS:,}")
         if self.theta_rounds is None:
             object.__setattr__(self, "theta_rounds", THETA_ROUNDS_DEFAULT if self.learner in AGREEING else 0)
-        need(isinstance(self.theta_rounds, int) and self.theta_rounds >= 0,
-             f"theta rounds {self.theta_rounds}: need 0 or more")
+        need(0 <= self.theta_rounds <= MAX_ROUNDS,
+             f"theta rounds {self.theta_rounds}: need 0 to {MAX_ROUNDS:,}")
         need(self.theta_rounds == 0 or self.learner in AGREEING,
              f"theta rounds {self.theta_rounds}: theta mixing is for {' and '.join(AGREEING)}, "
              f"not {self.learner}")
         need(self.mode in MODES, f"mode {self.mode!r}: use sync or async")
-        need(self.staleness >= 0, f"staleness {self.staleness}: need 0 or more rounds")
-        need(self.agree_time >= 0 and self.agree_eps >= 0, "agree time budget and epsilon must be 0 or more")
+        need(0 <= self.staleness <= MAX_ROUNDS,
+             f"staleness {self.staleness}: need 0 to {MAX_ROUNDS:,} rounds")
+        need(self.agree_time >= 0, f"agree-time {self.agree_time}: need 0 or more seconds")
+        need(self.agree_eps >= 0, f"agree-eps {self.agree_eps}: need 0 or more")
         need(0 <= self.agree_loss < 1, f"agree loss {self.agree_loss}: a probability in [0, 1)")
-        need(not self.agree_loss or (self.agreement == "push-sum" and self.learner in AGREEING and not self.agree_eps),
-             f"agree loss {self.agree_loss}: lost messages are modelled for push-sum agreement of "
-             f"{' and '.join(AGREEING)}, without an epsilon stop")
+        need(not self.agree_loss or self.mode == "async" or
+             (self.agreement == "push-sum" and self.learner in AGREEING and not self.agree_eps),
+             f"agree loss {self.agree_loss}: in sync mode lost messages are modelled for push-sum agreement "
+             f"of {' and '.join(AGREEING)}, without an epsilon stop")
+        need(not self.agree_loss or self.learner in AGREEING,
+             f"agree loss {self.agree_loss}: only {' and '.join(AGREEING)} send agreement messages")
+        parse_delay(self.round_time)
+        parse_delay(self.agree_delay)
+        need(self.agree_delay == "0" or self.mode == "async",
+             f"agree delay {self.agree_delay!r}: delays in virtual time are for async mode (--mode async)")
         need(self.activation in ACTIVATIONS, f"activation {self.activation!r}: use one of {', '.join(ACTIVATIONS)}")
-        need(self.alpha > 0, f"alpha {self.alpha}: must be positive")
+        need(0 < self.alpha <= MAX_ALPHA, f"alpha {self.alpha}: need a rate above 0, at most {MAX_ALPHA:g}")
         need(self.alpha_schedule in ALPHA_SCHEDULES, f"alpha schedule {self.alpha_schedule!r}: use const or inv")
         need(self.alpha_tau > 0, f"alpha tau {self.alpha_tau}: must be positive")
         need(self.support in SUPPORT_MODES, f"support {self.support!r}: use one of {', '.join(SUPPORT_MODES)}")
         need(self.support_rule in SUPPORT_RULES,
              f"support rule {self.support_rule!r}: use one of {', '.join(SUPPORT_RULES)}")
-        need(self.seed >= 0, f"seed {self.seed}: must be 0 or more")
+        need(0 <= self.seed < 2**63, f"seed {self.seed}: need 0 to 2**63 - 1")
         stages = self.stages  # parses shape and growth, raising on bad specs
         need(sum(e for _, e in stages[:-1]) < self.episodes,
              f"growth stages use {sum(e for _, e in stages[:-1])} episodes, not fewer than the {self.episodes} in all")
@@ -137,7 +217,7 @@ class RunConfig:
 
     @property
     def final_shape(self) -> Shape:
-        return shape_from_spec(self.shape)
+        return _sized_shape(self.shape)
 
     @property
     def stages(self) -> list[tuple[Shape, int]]:
@@ -148,7 +228,7 @@ class RunConfig:
                 spec, sep, count = part.strip().rpartition(":")
                 if not sep or not count.isdigit() or int(count) < 1:
                     raise ValueError(f"growth stage {part!r}: write SHAPE:EPISODES, e.g. 2x2:1000")
-                out.append((shape_from_spec(spec), int(count)))
+                out.append((_sized_shape(spec), int(count)))
         final = self.final_shape
         for shape, _ in out:
             if shape.n > final.n:
@@ -185,14 +265,91 @@ class RunConfig:
         unknown = set(data) - set(known)
         if unknown:
             raise ValueError(f"config has unknown fields {sorted(unknown)}")
-        for name, value in data.items():
-            want = type(known[name].default) if known[name].default is not None else int  # None: learner's default
-            if value is None and known[name].default is None:
-                continue
-            ok = isinstance(value, want) and not (want is int and isinstance(value, bool))
-            if want is float:
-                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-            if not ok:
-                raise ValueError(f"config field {name!r} is {value!r} ({type(value).__name__}); "
-                                 f"expected a {'finite ' if want is float else ''}{want.__name__}")
-        return cls(**data)
+        return cls(**data)  # __post_init__ checks every field's type and range
+
+
+# -- delay distributions: the shim's --delay over Zenoh, and --delay and --round-time in virtual time --
+
+DELAY_FIXED, DELAY_UNIFORM, DELAY_EXP = 0, 1, 2
+"""Kinds of a delay's ``code`` (kind, a, b), as the compiled virtual-time engine takes them."""
+_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+_DURATION = re.compile(r"(\d+(?:\.\d*)?|\.\d+)(s|ms|us)")
+_SPEC_HELP = "use 0, a duration like 2ms, 500us or 1.5s, uniform:LOW:HIGH or exp:MEAN"
+
+
+@dataclass(frozen=True)
+class FixedDelay:
+    """The same delay for every message."""
+
+    seconds: float
+
+    @property
+    def code(self) -> tuple[int, float, float]:
+        return DELAY_FIXED, self.seconds, 0.0
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """Return the fixed delay; draws nothing."""
+        return self.seconds
+
+
+@dataclass(frozen=True)
+class UniformDelay:
+    """A delay drawn uniformly from [low, high]."""
+
+    low: float
+    high: float
+
+    @property
+    def code(self) -> tuple[int, float, float]:
+        return DELAY_UNIFORM, self.low, self.high
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """Draw one delay, in seconds."""
+        return float(rng.uniform(self.low, self.high))
+
+
+@dataclass(frozen=True)
+class ExpDelay:
+    """An exponentially distributed delay with the given mean (memoryless: heavy reordering)."""
+
+    mean: float
+
+    @property
+    def code(self) -> tuple[int, float, float]:
+        return DELAY_EXP, self.mean, 0.0
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """Draw one delay, in seconds."""
+        return float(rng.exponential(self.mean))
+
+
+Delay = FixedDelay | UniformDelay | ExpDelay
+
+
+def _duration(text: str, spec: str) -> float:
+    match = _DURATION.fullmatch(text)
+    if match is None:
+        raise ValueError(f"delay {spec!r}: {text!r} is not a duration; {_SPEC_HELP}")
+    return float(match.group(1)) * _UNITS[match.group(2)]
+
+
+def parse_delay(spec: str) -> Delay:
+    """Parse a ``--delay`` flag: ``0``, ``2ms``, ``500us``, ``1.5s``, ``uniform:1ms:5ms``, ``exp:2ms``."""
+    if not isinstance(spec, str):
+        raise TypeError(f"delay spec {spec!r} must be a str; {_SPEC_HELP}")
+    parts = spec.strip().split(":")
+    if parts == ["0"]:
+        return FixedDelay(0.0)
+    if len(parts) == 1:
+        return FixedDelay(_duration(parts[0], spec))
+    if parts[0] == "uniform" and len(parts) == 3:
+        low, high = _duration(parts[1], spec), _duration(parts[2], spec)
+        if low > high:
+            raise ValueError(f"delay {spec!r}: LOW must not exceed HIGH")
+        return UniformDelay(low, high)
+    if parts[0] == "exp" and len(parts) == 2:
+        mean = _duration(parts[1], spec)
+        if mean <= 0:
+            raise ValueError(f"delay {spec!r}: the mean of exp must be positive")
+        return ExpDelay(mean)
+    raise ValueError(f"delay {spec!r} is invalid; {_SPEC_HELP}")

@@ -75,7 +75,10 @@ def write_atomic(path: str | Path, data: bytes | str) -> Path:
     try:
         tmp.write_bytes(data.encode() if isinstance(data, str) else data)
         os.replace(tmp, path)
-    except BaseException:  # a full disk or an interrupt: no .tmp survives
+    except OSError as exc:  # a full disk: no .tmp survives, and the error names the file, not the .tmp
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+    except BaseException:  # an interrupt: no .tmp survives
         tmp.unlink(missing_ok=True)
         raise
     return path
@@ -117,17 +120,30 @@ def append_csv(path: str | Path, columns: Mapping[str, Sequence | np.ndarray], *
     A crash mid-append can leave a partial last line, which ``read_csv_rows`` drops."""
     if fresh:
         return write_csv(path, columns)
-    with open(path, "a") as f:
-        f.write(_csv_text(columns, header=False))
-        f.flush()
-        os.fsync(f.fileno())
+    rows = memoryview(_csv_text(columns, header=False).encode())
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+    try:
+        end = os.lseek(fd, 0, os.SEEK_END)
+        try:
+            while rows:
+                rows = rows[os.write(fd, rows):]
+            os.fsync(fd)
+        except OSError as exc:  # a full disk: take back the rows half written, so the next append starts a line
+            os.ftruncate(fd, end)
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+    finally:
+        os.close(fd)
     return Path(path)
 
 
 def read_csv_rows(path: str | Path, limit: int | None = None) -> list[dict[str, str]]:
-    """The complete rows of a CSV (a partial last line left by a crash is dropped), at most ``limit``."""
-    text = Path(path).read_text()
-    if not text.endswith("\n"):
-        text = text[:text.rfind("\n") + 1]
-    rows = list(csv.DictReader(io.StringIO(text)))
+    """The complete rows of a CSV (a partial last line left by a crash is dropped), at most ``limit``;
+    ValueError naming the file if it is no text CSV."""
+    try:
+        text = Path(path).read_text()
+        if not text.endswith("\n"):
+            text = text[:text.rfind("\n") + 1]
+        rows = list(csv.DictReader(io.StringIO(text)))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ValueError(f"{path} is damaged ({type(exc).__name__}: {exc})") from None
     return rows if limit is None else rows[:limit]

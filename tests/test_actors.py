@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from srmr_actors.actors.launcher import run_actors, split_ids
+from srmr_actors.actors.launcher import RunFailed, run_actors, split_ids
 from srmr_actors.config import RunConfig
 from srmr_actors.engine.blocks import train
 from srmr_actors.policy import load_policy
@@ -106,7 +106,9 @@ def test_killed_module_process_is_noticed_and_nothing_written_is_lost(tmp_path, 
     cfg = small(episodes=8)
     opts = opts.replace(on_death=on_death, turn_deadline=1.0, round_deadline=2.0, checkpoint_every=1)
     dead = split_ids(cfg.n_modules, opts.procs)[1]
-    result = run_actors(cfg, opts, tmp_path, kill_after=(1, 2))
+    with pytest.raises(RunFailed, match="died") as failed:  # the world or the launcher says so, in one line
+        run_actors(cfg, opts, tmp_path, kill_after=(1, 2))
+    result = failed.value.result
     world = json.loads((tmp_path / "world.json").read_text())
     assert sorted(int(k) for k in world["deaths"]) == dead
     noticed = max(d["noticed_at"] for d in world["deaths"].values())
@@ -143,11 +145,14 @@ def test_a_module_process_that_fails_before_joining_stops_the_run_at_once_and_na
     pick = transport_config.free_port
     monkeypatch.setattr(transport_config, "free_port", lambda: next(ports, None) or pick())
     try:
-        result = run_actors(small(), opts.replace(startup_timeout=60), tmp_path)
+        with pytest.raises(RunFailed) as failed:
+            run_actors(small(), opts.replace(startup_timeout=60), tmp_path)
     finally:
         held.close()
     first = split_ids(small().n_modules, opts.procs)[0]
-    assert result.failure.startswith(f"modules {first[0]}-{first[-1]}: "), result.failure
-    assert f"{taken}" in result.failure and "in use" in result.failure, result.failure
+    reason, result = failed.value.reason, failed.value.result
+    assert reason.startswith(f"modules {first[0]}-{first[-1]}: ") and str(failed.value) == reason, reason
+    assert f"{taken}" in reason and "in use" in reason, reason
+    assert failed.value.files == result.files and "metrics.csv" not in failed.value.files
     assert result.seconds < 60  # well inside the world's startup timeout, which it no longer waits out
     assert not (tmp_path / "metrics.csv").exists()  # no episode ran

@@ -39,6 +39,25 @@ def test_the_api_learns_evaluates_saves_and_reads_what_the_command_line_writes(t
     assert len(env.reset(seed=0)[0]) == 6
 
 
+def test_run_actors_keeps_what_it_is_given_and_refuses_a_taken_endpoint_with_run_failed(tmp_path):
+    """A given endpoint is the one it tries (a missing run id or endpoint is fresh: tests/test_readme.py),
+    and the refusal is a RunFailed with the one line, before anything is written."""
+    import socket
+
+    held = socket.socket()
+    held.bind(("127.0.0.1", 0))
+    held.listen()
+    port = held.getsockname()[1]
+    try:
+        with pytest.raises(srmr.RunFailed, match=f"tcp/127.0.0.1:{port}: Address already in use") as failed:
+            srmr.run_actors(srmr.RunConfig(shape="2x1", episodes=1),
+                            srmr.ActorOptions(endpoint=f"tcp/127.0.0.1:{port}"), tmp_path / "out")
+    finally:
+        held.close()
+    assert failed.value.files == () and failed.value.result is None and not (tmp_path / "out").exists()
+    assert "\n" not in failed.value.reason
+
+
 @pytest.mark.parametrize("shadow", ["world.py", "tools/__init__.py"])
 def test_a_local_module_shadowing_world_or_tools_is_refused_with_its_path(tmp_path, shadow):
     (tmp_path / shadow).parent.mkdir(parents=True, exist_ok=True)

@@ -57,7 +57,7 @@ def test_trials_write_one_directory_each_and_a_mean_curve(tmp_path):
     (["learn", "--learner", "nope"], "invalid choice"),
     (["learn", "--shape", "no-such-file.txt"], "neither WxH"),
     (["learn", "--growth", "2x2"], "SHAPE:EPISODES"),
-    (["learn", "--episodes", "0"], "at least 1"),
+    (["learn", "--episodes", "0"], "episodes 0: need 1 to"),
     (["evaluate"], "--gait"),
 ])
 def test_bad_flags_give_a_clear_error_and_write_nothing(tmp_path, args, message):

@@ -94,8 +94,8 @@ def test_a_directory_holding_another_run_is_refused_unless_force_empties_it(tmp_
 
 def test_compare_overlays_trials_with_their_standard_error_and_prints_a_table(tmp_path):
     trials, single = tmp_path / "trials", tmp_path / "single"
-    assert srmr("learn", "--shape", "3x2", "--episodes", "60", "--trials", "3", "--procs", "1", "--out", trials,
-                "--quiet").returncode == 0
+    assert srmr("learn", "--shape", "3x2", "--episodes", "60", "--learner", "centralized", "--trials", "3", "--procs",
+                "1", "--out", trials, "--quiet").returncode == 0
     assert srmr("learn", "--shape", "3x2", "--episodes", "40", "--learner", "local", "--out", single,
                 "--quiet").returncode == 0
     png = tmp_path / "cmp.png"
@@ -137,6 +137,53 @@ def test_compare_overlays_trials_with_their_standard_error_and_prints_a_table(tm
     assert float(rows[str(single)][7]) == pytest.approx(first, abs=1e-3)
     p = srmr("compare", trials, "--out", png, "--first", "0")
     assert p.returncode == 2 and "--first 0" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_compare_names_the_settings_that_differ_and_the_window_it_averaged(tmp_path, capsys, monkeypatch):
+    import tools.compare
+    from srmr_actors.config import RunConfig
+    from tools.compare import compare
+    from tools.results import write_config, write_csv
+
+    runs = {"a": (RunConfig(seed=1), 200), "b": (RunConfig(alpha=0.01, seed=2), 200),
+            "c": (RunConfig(learner="centralized", episodes=50), 50)}
+    for name, (cfg, episodes) in runs.items():
+        (tmp_path / name).mkdir()
+        write_config(tmp_path / name, cfg, seed=cfg.seed)
+        write_csv(tmp_path / name / "metrics.csv", {"episode": np.arange(1, episodes + 1),
+                                                     "reward": np.arange(episodes) % 7.0})
+    legends = []  # the figure's legend: the curves' labels as plot_curves receives them
+    plot = tools.compare.plot_curves
+    monkeypatch.setattr(tools.compare, "plot_curves",
+                        lambda out, curves, **kw: legends.append(list(curves)) or plot(out, curves, **kw))
+    compare([tmp_path / "a", tmp_path / "b"], tmp_path / "ab.png")
+    ab = capsys.readouterr().out
+    compare([tmp_path / "a", tmp_path / "c"], tmp_path / "ac.png", last=100)
+    ac = capsys.readouterr().out
+    assert ab.splitlines()[:3] == ["settings that differ (seeds aside): alpha",  # not the seeds: the table has them
+                                   f"  {tmp_path / 'a'}: alpha=0.002", f"  {tmp_path / 'b'}: alpha=0.01"]
+    assert "reward over the last 200 episodes" in ab and "1000" not in ab  # 200-episode runs: the last 200
+    assert legends[0] == [f"{tmp_path / 'a'}: alpha=0.002", f"{tmp_path / 'b'}: alpha=0.01"]
+    assert ac.splitlines()[0] == "settings that differ (seeds aside): episodes, learner, theta_rounds"
+    assert "the last E episodes (E: at most 100, on each row)" in ac
+    rows = {line.split()[0]: line for line in ac.splitlines() if line.startswith(str(tmp_path))}
+    assert rows[str(tmp_path / "a")].endswith(f"{np.mean(np.arange(100, 200) % 7.0):+.3f} (E = 100)")
+    assert rows[str(tmp_path / "c")].endswith(f"{np.mean(np.arange(50) % 7.0):+.3f} (E = 50)")
+
+
+def test_learn_run_world_modules_and_the_api_share_every_default_and_its_help():
+    from dataclasses import fields
+
+    from srmr_actors.config import RunConfig
+    from tools.cli import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices
+    flags = {name: {a.dest: a for a in commands[name]._actions} for name in ("learn", "run", "world", "modules")}
+    for field in fields(RunConfig):
+        given = [(a.default, a.help) for command in flags.values() if (a := command.get(field.name))]
+        assert len(set(given)) == 1 and given[0][0] == RunConfig.__dataclass_fields__[field.name].default, given
+    assert (RunConfig().learner, RunConfig().episodes) == ("agree-all", 200)  # the quick start's run
+    assert "(default: agree-all)" in flags["run"]["learner"].help and "(default: 200)" in flags["learn"]["episodes"].help
 
 
 def test_agree_and_run_read_actor_options_from_a_config_and_flags_still_win(tmp_path):

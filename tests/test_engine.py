@@ -37,12 +37,13 @@ def test_same_seed_same_run_other_seed_other_run(learner):
 
 
 def test_centralized_learns_to_move_east():
-    r = train(RunConfig(episodes=2000, seed=0))
+    r = train(RunConfig(episodes=2000, learner="centralized", seed=0))
     assert r.rewards[-300:].mean() > r.rewards[:100].mean() + 1.5
 
 
 def test_local_rewards_alone_learn_worse_than_pooled():
-    cen = np.mean([train(RunConfig(episodes=1500, seed=s)).rewards[-300:].mean() for s in range(2)])
+    cen = np.mean([train(RunConfig(episodes=1500, learner="centralized", seed=s)).rewards[-300:].mean()
+                   for s in range(2)])
     loc = np.mean([train(RunConfig(episodes=1500, seed=s, learner="local")).rewards[-300:].mean()
                    for s in range(2)])
     assert cen > loc
@@ -66,13 +67,13 @@ def test_frozen_rows_do_not_change():
     frozen = np.zeros(256, bool)
     frozen[:128] = True
     theta0[0, :128, 3] = 1.0
-    r = train(RunConfig(episodes=300, seed=1), theta0=theta0, frozen=frozen)
+    r = train(RunConfig(episodes=300, learner="centralized", seed=1), theta0=theta0, frozen=frozen)
     np.testing.assert_array_equal(r.theta[0, :128], theta0[0, :128])
     assert np.abs(r.theta[0, 128:]).max() > 0
 
 
 def test_support_learning_uses_512_observations():
-    r = train(RunConfig(episodes=30, support="multihop", support_rule="no-overhang"))
+    r = train(RunConfig(episodes=30, learner="centralized", support="multihop", support_rule="no-overhang"))
     assert r.theta.shape == (1, 512, 9)
 
 
@@ -106,9 +107,10 @@ def test_bad_config_is_refused(bad, match):
         RunConfig(**bad)
 
 
-def test_async_mode_is_refused_in_process():
-    with pytest.raises(ValueError, match="synchronous"):
-        train(RunConfig(mode="async", episodes=1))
+def test_async_mode_changes_nothing_for_learners_that_do_not_agree():
+    for learner in ("centralized", "local"):
+        cfg = RunConfig(learner=learner, episodes=30, steps=10, seed=3)
+        np.testing.assert_array_equal(train(cfg.replace(mode="async", agree_delay="exp:2ms")).theta, train(cfg).theta)
 
 
 def test_free_activation_is_refused_in_process():

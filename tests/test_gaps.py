@@ -64,7 +64,8 @@ def test_cached_decision_equals_plain_softmax_even_when_legal_rows_underflow():
 @pytest.mark.parametrize("prescreen", [True, False])
 def test_episode_update_is_reward_times_episode_gradient(prescreen):
     """One centralized episode with alpha=1: theta moves by R * d/dtheta sum_t log pi(a_t|o_t)."""
-    cfg = RunConfig(shape="3x2", episodes=1, steps=6, alpha=1.0, prescreen=prescreen, seed=4)
+    cfg = RunConfig(shape="3x2", episodes=1, steps=6, learner="centralized", alpha=1.0, prescreen=prescreen,
+                    seed=4)
     theta0 = np.random.default_rng(2).normal(scale=0.3, size=(1, 256, 9))
     result = train(cfg, theta0=theta0)
     # replay the same episode in Python with the same streams, recording every decision

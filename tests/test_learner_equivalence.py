@@ -11,17 +11,22 @@ import pytest
 from srmr_actors.config import RunConfig
 from srmr_actors.engine.blocks import train
 from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play
+from srmr_actors.protocol.virtual_time import agree_in_virtual_time
 from srmr_actors.streams import world_rng
 
 
 def protocol_run(cfg: RunConfig) -> np.ndarray:
-    """theta of every module after cfg.episodes episodes of the actor protocol, played offline."""
+    """theta of every module after cfg.episodes episodes of the actor protocol, played offline (async
+    agreement: in virtual time, by the protocol's virtual-time driver)."""
     modules = [ModuleCore(i, cfg) for i in range(cfg.n_modules)]
     rng = world_rng(cfg.seed)
     for ep in range(cfg.episodes):
         world = WorldEpisode(cfg, ep, rng, alive=range(cfg.n_modules))
         play(world, lambda ask: modules[ask.module].act(ep, ask.t, ask.body)["a"])
         rewards, _ = world.rewards()
+        if cfg.mode == "async":
+            agree_in_virtual_time(cfg, ep, dict(enumerate(modules)), rewards)
+            continue
         agreements = {rw.module: modules[rw.module].agreement(ep, rw.body) for rw in rewards}
         inbox = AgreementInbox(cfg)
         while not all(ag is None or ag.done() for ag in agreements.values()):
@@ -89,3 +94,23 @@ def test_snapshot_turns_of_the_protocol_equal_the_engines(changes):
     engine = train(cfg).theta
     np.testing.assert_array_equal(protocol_run(cfg), engine)
     assert not np.array_equal(engine, train(cfg.replace(activation="sequential")).theta)
+
+
+@pytest.mark.parametrize("changes", [
+    dict(agreement="metropolis", theta_rounds=1, agree_delay="exp:1ms", agree_loss=0.1, staleness=2),
+    dict(agreement="push-sum", theta_rounds=1, agree_delay="uniform:0.5ms:3ms", agree_loss=0.2, staleness=1),
+    dict(agreement="metropolis", theta_rounds=0, round_time="exp:0.5ms", staleness=0),
+    dict(agreement="push-sum", theta_rounds=0, agree_delay="exp:5ms", staleness=0, round_time="1ms"),
+    dict(agreement="pairwise", theta_rounds=2, agree_delay="exp:2ms", agree_loss=0.3, staleness=2),
+    dict(agreement="metropolis", theta_rounds=1, agree_delay="exp:2ms", agree_eps=0.05, staleness=1),
+    dict(learner="agree-reward", agreement="push-sum", theta_rounds=1, agree_delay="exp:3ms", agree_loss=0.1),
+])
+def test_async_agreement_in_virtual_time_equals_the_protocol_driven_by_events(changes):
+    """The compiled twin and the protocol's virtual-time driver: the same theta, bit for bit."""
+    cfg = RunConfig(shape="4x3", episodes=6, steps=15, learner="agree-all", rounds=4, seed=9, alpha=0.05,
+                    mode="async").replace(**changes)
+    engine = train(cfg).theta
+    actors = protocol_run(cfg)
+    np.testing.assert_array_equal(actors, engine)
+    synchronous = train(cfg.replace(mode="sync", agree_delay="0", round_time="0", agree_loss=0.0)).theta
+    assert not np.array_equal(engine, synchronous)  # asynchrony changed what was learned

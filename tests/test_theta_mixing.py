@@ -109,7 +109,7 @@ def test_theta_rounds_default_by_learner_and_stored_configs_without_the_field_re
     assert RunConfig(learner="agree-all").theta_rounds == THETA_ROUNDS_DEFAULT
     assert RunConfig(learner="agree-reward").theta_rounds == THETA_ROUNDS_DEFAULT
     assert RunConfig(learner="centralized").theta_rounds == 0
-    assert RunConfig().replace(learner="agree-all").theta_rounds == THETA_ROUNDS_DEFAULT
+    assert RunConfig(learner="centralized").replace(learner="agree-all").theta_rounds == THETA_ROUNDS_DEFAULT
     assert RunConfig(learner="agree-all", theta_rounds=3).replace(rounds=4).theta_rounds == 3
     stored = RunConfig(learner="agree-all").to_dict()
     del stored["theta_rounds"]

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from background_run import background_run, stop
 
 from srmr_actors.transport import keys
 from srmr_actors.transport.bus import Bus
@@ -230,19 +231,60 @@ def test_the_page_shows_a_trace_with_a_slider(browser_page):
         server.join(30)
 
 
+def _run_of(source: LiveSource) -> tuple[str, str, float]:
+    return source.endpoint, source.run, source.options().startup_timeout
+
+
+@pytest.mark.procs
+@pytest.mark.timeout(240)
+def test_srmr_view_of_a_default_run_shows_it_says_when_it_ended_and_closed_tabs_leave_no_traceback(
+        browser_page, tmp_path):
+    out, view_err = tmp_path / "run", tmp_path / "view.stderr"
+    six_modules = "document.querySelectorAll('#lattice .module').length === 6"  # the 3x2 robot
+    with background_run(out, "--episodes", "30", first_episode=False) as run, view_err.open("w") as err:
+        view = subprocess.Popen([*SRMR, "view", str(out), "--timeout", "60"], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=err, text=True)
+        try:
+            said = view.stdout.readline()  # "srmr view of run ID at ENDPOINT: URL (Ctrl-C stops)"
+            assert said.startswith("srmr view of run "), said + view_err.read_text()
+            page = browser_page
+            page.goto(said.split(": ")[1].split()[0])
+            page.wait_for_function(six_modules, timeout=60_000)
+            closed = page.context.new_page()  # a second tab, closed while its stream is open
+            closed.goto(page.url)
+            closed.wait_for_function(six_modules, timeout=30_000)
+            closed.close()
+            time.sleep(0.5)
+            assert run.poll() is None, "the run ended before the tab closed: its stream was never written to"
+            assert run.wait(120) == 0
+            page.wait_for_function("document.getElementById('status').textContent.includes('run has ended')",
+                                   timeout=30_000)
+            assert page.evaluate(six_modules) and page.locator("#rewards polyline").count() == 1
+            assert "has ended (the world stopped it: finished)" in view.stdout.readline()
+            page.screenshot(path=str(tmp_path / "view-finished.png"), full_page=True)
+            page.close()
+            time.sleep(1.0)
+            assert view.poll() is None  # the view outlives its run
+        finally:
+            stop(view)
+    for stderr in (view_err, out.with_name("run.stderr")):
+        assert "Traceback" not in stderr.read_text(), stderr.read_text()
+
+
 async def test_srmr_view_finds_the_run_by_results_directory_endpoint_or_trace(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     (tmp_path / "config.json").write_text(json.dumps({"config": {}, "options": {"endpoint": endpoint, "run": RUN}}))
-    assert source_of(str(tmp_path), None, None) == LiveSource(endpoint, RUN)
+    assert _run_of(source_of(str(tmp_path), None, None, 3.0)) == (endpoint, RUN, 3.0)
+    assert source_of(str(tmp_path), None, None).observer is None  # no observer.key: no credential
     assert source_of(str(OLD_TRACE), None, None) == TraceSource(OLD_TRACE)
-    for target, message in ((str(tmp_path / "none"), "neither a trace"), (None, "say what to show"),
+    for target, message in ((str(tmp_path / "none"), "holds no config.json"), (None, "say what to show"),
                             (str(tmp_path / "gone.mcap"), "does not exist")):
         with pytest.raises(ValueError, match=message):
             source_of(target, None, None)
     async with Bus(zenoh_config(listen=[endpoint])) as world:
         with world.token(keys.alive_world(RUN)):
             found = await asyncio.to_thread(source_of, None, endpoint, None, 20.0)
-    assert found == LiveSource(endpoint, RUN)
+    assert _run_of(found) == (endpoint, RUN, 20.0)
 
 
 def test_the_bench_measures_the_frame_hook_unwatched_and_watched():

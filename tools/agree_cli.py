@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from srmr_actors.actors.launcher import RunFailed, agreement_history, run_actors
+from srmr_actors.actors.launcher import agreement_history, run_actors
 from srmr_actors.config import RunConfig
 from srmr_actors.learning.agreement import mixing_matrix
 from srmr_actors.learning.convergence import Convergence, convergence, second_eigenvalue_modulus
@@ -64,9 +64,7 @@ class AgreeRow:
 
 def agree_once(cfg: RunConfig, opts: ActorOptions, values: np.ndarray, out: Path, eps: float) -> tuple[AgreeRow, Convergence]:
     """One agreement among real module processes; writes agree.csv and convergence.png into ``out``."""
-    result = run_actors(cfg, opts, out, agree_values=values)
-    if result.failure:
-        raise RunFailed(result.failure)
+    run_actors(cfg, opts, out, agree_values=values)  # raises RunFailed (one line) if a part failed
     conv = convergence(agreement_history(out), values)
     with (out / "metrics.csv").open() as f:
         messages = int(list(csv.DictReader(f))[-1]["agree_messages"])

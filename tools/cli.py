@@ -101,15 +101,15 @@ _ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "t
               "agree_time",
               "agree_eps", "activation", "alpha",
               "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "seed")
-_RUN_DEFAULTS = dict(episodes=200, learner="agree-all", alpha=0.01)
 
 
 def _actor_job(sub: argparse._SubParsersAction, name: str, help: str,
                actor_flags: tuple[str, ...] | None = None, **actor_defaults: object) -> argparse.ArgumentParser:
-    """A subcommand of the actor engine: the run's learning flags (same defaults for run, world and
-    modules, so that separately started processes agree) and the named ActorOptions flags (default: all)."""
+    """A subcommand of the actor engine: the run's learning flags (RunConfig's defaults, as for srmr learn
+    and the API, so that separately started processes agree) and the named ActorOptions flags (default:
+    all)."""
     p = sub.add_parser(name, help=help)
-    add_flags(p, _ACTOR_RUN, **_RUN_DEFAULTS)
+    add_flags(p, _ACTOR_RUN)
     if actor_flags is None:
         add_actor_flags(p, **actor_defaults)
     else:
@@ -135,8 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("learn", help="learn in the in-process engine and write a results directory")
-    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "agree_eps",
-                  "agree_loss", "activation", "alpha", "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "growth",
+    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "mode",
+                  "staleness", "agree_delay", "agree_loss", "round_time", "agree_time", "agree_eps", "activation", "alpha", "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "growth",
                   "seed"), choices={"activation": IN_PROCESS_ACTIVATIONS})
     p.add_argument("--trials", type=int, default=1, help="independent trials, seeds seed..seed+N-1 (default: 1)")
     p.add_argument("--procs", type=int, default=None, help="processes for the trials (default: one per core)")

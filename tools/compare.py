@@ -5,7 +5,8 @@ A directory of ``srmr learn --trials N`` (or of an experiment's condition) holds
 mean ± s.e. over trials of each trial's mean reward over its last episodes. A single-trial
 directory (``srmr learn``, ``srmr run``) is one curve, n = 1. A directory that keeps only the mean
 of its N trials (their ``trials/`` left out, ``summary.json`` naming N) is that mean, without a band
-or a standard error, and says so.
+or a standard error, and says so. Above the table, and in the figure's legend, stand the settings in
+which the directories' configs differ, so that a difference of α does not read as one of engines.
 """
 
 from __future__ import annotations
@@ -18,9 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from srmr_actors.config import RunConfig
+
 from .results import plot_curves
 
-__all__ = ["Curves", "compare", "read_curves", "register"]
+__all__ = ["Curves", "compare", "differing_settings", "read_curves", "register"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,35 @@ def read_curves(path: str | Path, label: str | None = None) -> Curves:
                   tuple(x for x in seeds if x is not None))
 
 
+def _completed(config: dict) -> dict:
+    """A stored config with the fields it lacks set as such runs had them (as it is, if not a RunConfig's)."""
+    try:
+        return RunConfig.from_dict(config).to_dict()
+    except (TypeError, ValueError):
+        return config
+
+
+def differing_settings(curves: list[Curves]) -> list[str]:
+    """The config settings whose values are not the same in every directory, seeds aside (the table
+    shows those), in the config's order."""
+    configs = [_completed(c.config) for c in curves]
+    names = dict.fromkeys(name for cfg in configs for name in cfg if name != "seed")
+    return [n for n in names if len({json.dumps(cfg.get(n), sort_keys=True) for cfg in configs}) > 1]
+
+
+def _setting(value: object) -> str:
+    if isinstance(value, str) and "\n" in value:
+        return "ascii"
+    if value in ("", None):
+        return "-" if value == "" else "?"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _settings_text(c: Curves, names: list[str]) -> str:
+    """``alpha=0.01, episodes=200``: this directory's values of the settings that differ."""
+    return ", ".join(f"{n}={_setting(_completed(c.config).get(n))}" for n in names)
+
+
 def _tail(c: Curves, last: int) -> tuple[float, float]:
     per_trial = c.rewards[:, -min(last, c.rewards.shape[1]):].mean(axis=1)
     se = per_trial.std(ddof=1) / np.sqrt(len(per_trial)) if len(per_trial) > 1 else float("nan")
@@ -109,12 +141,25 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
     labels = [c.label for c in curves]
     if len(set(labels)) < len(labels):
         raise ValueError(f"results directories given twice: {sorted({x for x in labels if labels.count(x) > 1})}")
-    plot_curves(out, {c.label: c.rewards for c in curves}, window=window, title="srmr compare: learning curves",
-                counts={c.label: f"mean of n={c.trials}" for c in curves if c.mean_only})
+    differ = differing_settings(curves) if len(curves) > 1 else []
+    legend = {c.label: f"{c.label}: {_settings_text(c, differ)}" if differ else c.label for c in curves}
+    plot_curves(out, {legend[c.label]: c.rewards for c in curves}, window=window,
+                title="srmr compare: learning curves",
+                counts={legend[c.label]: f"mean of n={c.trials}" for c in curves if c.mean_only})
+    if differ:
+        print(f"settings that differ (seeds aside): {', '.join(differ)}")
+        for c in curves:
+            print(f"  {c.label}: {_settings_text(c, differ)}")
+    elif len(curves) > 1:
+        print("settings: the same in every directory (seeds aside)")
+    windows = {c.label: min(last, c.rewards.shape[1]) for c in curves}
+    same_window = len(set(windows.values())) == 1
+    averaged = f"the last {next(iter(windows.values()))} episodes" if same_window else \
+        f"the last E episodes (E: at most {last}, on each row)"
     width = max(len(x) for x in labels + ["directory"])
     seed_width = max(len(x) for x in [c.seed_text for c in curves] + ["seeds"])
     print(f"{'directory':<{width}}  {'learner':>12}  {'shape':>5}  {'turns':>10}  {'trials':>6}  {'episodes':>8}  "
-          f"{'seeds':>{seed_width}}  reward over the last {last} episodes (mean ± s.e. over trials)")
+          f"{'seeds':>{seed_width}}  reward over {averaged} (mean ± s.e. over trials)")
     for c in curves:
         mean, se = _tail(c, last)
         shape = c.config.get("shape", "?")
@@ -122,6 +167,8 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
         spread = f" ± {se:.3f}" if np.isfinite(se) else ""
         if c.mean_only:
             spread = " (their mean; the trials' curves are not kept)"
+        if not same_window:
+            spread += f" (E = {windows[c.label]})"
         print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  "
               f"{c.config.get('activation', '?'):>10}  {c.trials:>6}  "
               f"{c.rewards.shape[1]:>8}  {c.seed_text:>{seed_width}}  {mean:+.3f}{spread}")

@@ -51,8 +51,14 @@ _FLAGS: dict[str, dict] = {
     "staleness": dict(type=int, metavar="S", help="async agreement: rounds a neighbour value may lag"),
     "agree_time": dict(type=float, metavar="S", help="agreement time budget in seconds (0: none)"),
     "agree_eps": dict(type=float, metavar="EPS", help="stop agreeing when a round changes the estimate less (0: never)"),
-    "agree_loss": dict(type=float, metavar="P", help="in-process loss: each agreement message of a round reaches "
-                       "no neighbour with chance P (push-sum, then robust push-sum)"),
+    "agree_loss": dict(flags=("--loss", "--agree-loss"), type=float, metavar="P",
+                       help="in-process loss of agreement messages: async mode, each link loses each message with "
+                       "chance P; sync mode, a module's message of a round reaches no neighbour (push-sum only, "
+                       "run as robust push-sum)"),
+    "agree_delay": dict(flags=("--delay",), metavar="D", help="async mode in process: each agreement message's "
+                        "delay in virtual time, per link: 2ms, uniform:1ms:5ms, exp:2ms"),
+    "round_time": dict(metavar="D", help="async mode in process: each module's compute time per agreement round, "
+                       "in virtual time, a distribution like --delay"),
     "activation": dict(choices=ACTIVATIONS, help="turn model: sequential (each module sees the lattice the modules "
                        "before it left), snapshot (all see the start-of-step lattice), free (the actor engine only: "
                        "answers applied on wall-clock ticks)"),
@@ -79,7 +85,8 @@ def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAG
         default = defaults.get(name, _FIELD_DOCS[name].default)
         if default is not None:  # None: the help says what the default depends on
             spec["help"] = f"{spec['help']} (default: {default if not isinstance(default, str) or default else '-'})"
-        parser.add_argument("--" + name.replace("_", "-"), dest=name, default=default, **spec)
+        flags = spec.pop("flags", ("--" + name.replace("_", "-"),))
+        parser.add_argument(*flags, dest=name, default=default, **spec)
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from pathlib import Path
@@ -9,9 +10,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from srmr_actors.config import RunConfig
-from srmr_actors.engine.blocks import TrainResult, check_in_process, train
-from srmr_actors.engine.checkpoint import CHECKPOINT, TrainState, load_state, save_state
+from srmr_actors.config import RunConfig, check_procs
+from srmr_actors.engine.blocks import TrainResult, check_in_process, initial_theta, train
+from srmr_actors.engine.checkpoint import CHECKPOINT, TrainState, check_same_config, load_state, save_state
 from srmr_actors.engine.evaluate import evaluate_gait
 from srmr_actors.engine.trials import run_trials
 from srmr_actors.files import check_writable, holding
@@ -59,6 +60,16 @@ def _one_trial(cfg: RunConfig, out: Path, theta0, frozen, state: TrainState | No
         raise
 
 
+def _configured(out: Path) -> RunConfig | None:
+    """The config of ``out``'s config.json; None when it has none (a trial stopped before its results)."""
+    try:
+        return RunConfig.from_dict(json.loads((out / "config.json").read_text())["config"])
+    except FileNotFoundError:
+        return None
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{out}/config.json is not an srmr run's ({type(exc).__name__}: {exc})") from None
+
+
 def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int | None = None,
           init_policy: str | None = None, freeze_init: bool = False, quiet: bool = False,
           force: bool = False, resume: bool = False, checkpoint_every: int = 1000) -> list[TrainResult]:
@@ -71,30 +82,39 @@ def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int
     """
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint-every {checkpoint_every}: need a whole number of episodes >= 1")
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"trials {trials!r}: need a whole number, 1 or more")
+    if procs is not None:
+        check_procs(procs)
     if resume and not Path(out, CHECKPOINT).is_file():
         raise ValueError(f"{Path(out, CHECKPOINT)}: no checkpoint to resume from")  # before holding makes out
+    theta0 = None
     if cfg is not None:
         check_in_process(cfg)  # a config file may name what this engine does not play: refused before out exists
+        if init_policy:
+            theta0, _ = load_policy(init_policy)
+            initial_theta(cfg, cfg.stages[0][0].n, theta0)  # a policy of another shape: refused in one line
     with holding(out):
-        return _learn(cfg, Path(out), trials=trials, procs=procs, init_policy=init_policy, freeze_init=freeze_init,
+        return _learn(cfg, Path(out), trials=trials, procs=procs, theta0=theta0, freeze_init=freeze_init,
                       quiet=quiet, force=force, resume=resume, checkpoint_every=checkpoint_every)
 
 
-def _learn(cfg: RunConfig | None, out: Path, *, trials: int, procs: int | None, init_policy: str | None,
+def _learn(cfg: RunConfig | None, out: Path, *, trials: int, procs: int | None, theta0: np.ndarray | None,
            freeze_init: bool, quiet: bool, force: bool, resume: bool, checkpoint_every: int) -> list[TrainResult]:
-    theta0 = frozen = state = None
+    frozen = state = None
     if resume:
         state = load_state(out / CHECKPOINT)
+        configured = _configured(out)
+        if configured is not None:
+            check_same_config(state.config, configured, out)
         cfg, frozen, trials = state.config, state.frozen, 1
         if not quiet:
             print(f"resuming {out}/ at episode {state.done} of {cfg.episodes}")
     else:
         out = claim_out(out, force)
     check_writable(out)  # before minutes of training, not after
-    if init_policy and state is None:
-        theta0, _ = load_policy(init_policy)
-        if freeze_init:
-            frozen = np.abs(theta0).reshape(-1, cfg.n_obs, N_ACTIONS).sum(axis=(0, 2)) > 0
+    if theta0 is not None and freeze_init:
+        frozen = np.abs(theta0).reshape(-1, cfg.n_obs, N_ACTIONS).sum(axis=(0, 2)) > 0
     cfgs = [cfg.replace(seed=cfg.seed + k) for k in range(trials)]
     procs = procs or min(trials, os.cpu_count() or 1)
     bar = tqdm(total=cfg.episodes * trials, unit="ep", desc=f"learn {cfg.learner} {cfg.final_shape.name}",
@@ -130,6 +150,9 @@ def _learn(cfg: RunConfig | None, out: Path, *, trials: int, procs: int | None, 
             "agree_error": np.mean([r.agree_error for r in results], axis=0),
         })
         save_policy(out / "policy.npz", results[0].theta, results[0].config)
+    if not quiet:  # Python-speed test runs: seconds per thousand modules, so say what is going on
+        print(f"testing the reference gait for the plot: 10 runs of {cfg.steps} steps, "
+              f"{cfg.n_modules} modules", flush=True)
     gait = evaluate_gait(cfg, runs=10, seed=cfg.seed).mean
     title = (f"{cfg.learner} on {cfg.final_shape.name}, alpha={cfg.alpha}, prescreen={cfg.prescreen}, "
              f"support={cfg.support}, seeds {cfgs[0].seed}..{cfgs[-1].seed}")

@@ -12,8 +12,10 @@ import numpy as np
 from srmr_actors.config import RunConfig
 from srmr_actors.files import write_atomic, write_csv, write_json
 from srmr_actors.provenance import code_version
+from srmr_actors.transport.options import ActorOptions
 
-__all__ = ["write_atomic", "write_json", "write_csv", "write_config", "claim_out", "plot_curves", "smooth"]
+__all__ = ["write_atomic", "write_json", "write_csv", "write_config", "write_actor_config", "claim_out",
+           "plot_curves", "smooth"]
 
 _RUN_MARKERS = ("config.json", "metrics.csv")
 """Files whose presence says a directory holds a run's results."""
@@ -42,6 +44,13 @@ def claim_out(out: str | Path, force: bool = False) -> Path:
 def write_config(out: Path, cfg: RunConfig, **fields: object) -> None:
     """A results directory's config.json: the run config, what else produced it, and the code that ran."""
     write_json(out / "config.json", {"config": cfg.to_dict(), **fields, "code": code_version()})
+
+
+def write_actor_config(out: Path, cfg: RunConfig, opts: ActorOptions, **fields: object) -> None:
+    """config.json of an actor run (srmr run, srmr world, srmr.run_actors): beside the config, the options
+    and the run id and endpoint, which --resume, srmr view DIR and srmr merge read back."""
+    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
+                 endpoint=opts.endpoint, **fields)
 
 
 def smooth(y: np.ndarray, window: int) -> np.ndarray:

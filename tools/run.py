@@ -17,6 +17,7 @@ from srmr_actors.actors.launcher import (
     check_before_launch,
     collect,
     host_modules_files,
+    merge_parts,
     run_actors,
     serve_world_files,
     split_ids,
@@ -29,7 +30,7 @@ from srmr_actors.transport.auth import new_secret, read_secret_file, write_secre
 from srmr_actors.transport.options import ActorOptions
 from srmr_actors.transport.private import config_digest
 
-from .results import claim_out, plot_curves, write_config
+from .results import claim_out, plot_curves, write_actor_config
 
 __all__ = ["run", "check_actor_config"]
 
@@ -47,6 +48,9 @@ def check_actor_config(cfg: RunConfig) -> None:
     if cfg.agree_loss:
         raise ValueError("agree_loss is the in-process engine's model of lost messages; over Zenoh the shim "
                          "loses them: use --loss")
+    if cfg.agree_delay != "0":
+        raise ValueError("agree_delay is the in-process engine's virtual delay; over Zenoh the shim delays "
+                         "agreement messages: use --delay")
 
 
 def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, quiet: bool = False,
@@ -59,19 +63,19 @@ def run(cfg: RunConfig | None, opts: ActorOptions | None, out: str | Path, *, qu
     live view beside the run (on ``view_port``, 0: a free one) and print its address.
     ``resume``: continue the interrupted run in ``out`` (its own config and options, under a fresh
     run id and port) from the newest checkpoint every part saved.
-    Raises RunFailed (after writing and naming what the run left) if any part of it failed.
+    Raises RunFailed (after writing and naming what the run left: its ``files`` and ``result``) if any
+    part of it failed.
     """
     point = None
     if resume:
         out = Path(out)
         cfg, opts, point = _resume(out)
     check_actor_config(cfg)
-    check_before_launch(opts, Path(out))
+    check_before_launch(cfg, opts, Path(out))
     with holding(out):
         if point is None:
             out = claim_out(out, force)
-        write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
-                     endpoint=opts.endpoint, **({"resumed_from_episode": point.episode} if point else {}))
+        write_actor_config(out, cfg, opts, **({"resumed_from_episode": point.episode} if point else {}))
         if not quiet:
             again = f", resuming at episode {point.episode}" if point else ""
             print(f"run {opts.run} on {opts.endpoint}{again}, results in {out}/", flush=True)
@@ -88,14 +92,28 @@ def _resume(out: Path):
         opts = ActorOptions(**saved["options"])
     except FileNotFoundError:
         raise ValueError(f"{out}: no config.json, so no run to resume") from None
-    except (KeyError, TypeError, json.JSONDecodeError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:  # damaged JSON, or a config or options it refuses
         raise ValueError(f"{out}/config.json is not an srmr run's ({type(exc).__name__}: {exc})") from None
-    world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
-    if world.get("stop_reason") == "finished" and world.get("episodes_done") == cfg.episodes:
+    if _finished(out, cfg):
         raise ValueError(f"{out} holds a finished run ({cfg.episodes} episodes): nothing to resume")
     if not opts.router and not opts.listen:
         opts = opts.fresh()
-    return cfg, opts, resume_point(out, split_ids(cfg.n_modules, opts.procs))
+    point = resume_point(out, split_ids(cfg.n_modules, opts.procs), cfg)
+    for warning in (point.note, "the checkpoints carry no config (written by an older srmr): config.json is taken "
+                    "as it is" if point.unchecked else ""):
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr, flush=True)
+    return cfg, opts, point
+
+
+def _finished(out: Path, cfg: RunConfig) -> bool:
+    """Whether world.json says the run in ``out`` finished (a damaged world.json says nothing: the
+    resumed run writes it anew)."""
+    try:
+        world = json.loads((out / "world.json").read_text())
+        return world.get("stop_reason") == "finished" and world.get("episodes_done") == cfg.episodes
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 class LiveView:
@@ -138,19 +156,26 @@ def _run(cfg: RunConfig, opts: ActorOptions, out: Path, *, quiet: bool, trace: s
         bar.update(1)
         bar.set_postfix(reward=f"{reward:+.2f}")
 
+    failed = None
     try:
         result = run_actors(cfg, opts, out, on_end=on_end, trace=trace, resume=point, secret=secret,
                             secure=secret is not None)
+    except RunFailed as exc:
+        if exc.result is None:  # refused before anything ran: nothing to plot or sum up
+            raise
+        failed, result = exc, exc.result
     finally:
         bar.close()
-    _finish(cfg, out, result, quiet=quiet, trace=trace)
-    if result.failure:
-        raise RunFailed(result.failure)
+    files = _finish(cfg, out, result, quiet=quiet, trace=trace, failed=failed is not None)
+    if failed is not None:
+        raise RunFailed(failed.reason, files=files, result=result) from None
     return result
 
 
-def _finish(cfg: RunConfig, out: Path, result: ActorRun, *, quiet: bool, trace: str | Path | None = None) -> None:
-    """The learning curve and the summary lines of an actor run (a failed one too: what it kept)."""
+def _finish(cfg: RunConfig, out: Path, result: ActorRun, *, quiet: bool, trace: str | Path | None = None,
+            failed: bool = False) -> tuple[str, ...]:
+    """The learning curve and the summary lines of an actor run (a failed one too: what it kept);
+    returns the results files it left."""
     rewards = np.atleast_1d(result.rewards)
     gait = evaluate_gait(cfg, runs=10, seed=cfg.seed).mean
     files = [name for name in ("config.json", "metrics.csv", "policy.npz", "world.json") if (out / name).exists()]
@@ -173,14 +198,17 @@ def _finish(cfg: RunConfig, out: Path, result: ActorRun, *, quiet: bool, trace: 
             from .trace_cli import summary_line
 
             print(summary_line(trace))
-    if not quiet or result.failure:  # a failed run always says what it kept
+    if not quiet or failed:  # a failed run always says what it kept
         print(f"results in {out}/ ({', '.join(files) or 'nothing written'})")
+    return tuple(files)
 
 
 def rejects_line(world: dict) -> str:
     """The run's rejected messages, and what they mean for its results."""
     kinds: dict[str, int] = {}
     for counts in (world.get("rejects", {}), world.get("module_rejects", {})):
+        if not isinstance(counts, dict):  # a world's own world.json sums its modules' rejects over the kinds
+            counts = {"of kinds the modules did not say": counts} if isinstance(counts, int) else {}
         for kind, n in counts.items():
             kinds[kind] = kinds.get(kind, 0) + n
     total = sum(kinds.values())
@@ -210,12 +238,11 @@ def world_only(cfg: RunConfig, opts: ActorOptions, out: str | Path, *, secret_fi
     then completes OUT as ``srmr run`` would have."""
     check_actor_config(cfg)
     out = Path(out)
-    check_before_launch(opts, out)
+    check_before_launch(cfg, opts, out)
     secret = None if opts.tls else _secret(secret_file, create=True)
     for stale in (out / "parts").glob("*.npz") if (out / "parts").exists() else ():
         stale.unlink()
-    write_config(out, cfg, options=opts.to_dict(), seed=cfg.seed, engine="actors", run_id=opts.run,
-                 endpoint=opts.endpoint)
+    write_actor_config(out, cfg, opts)
     print(f"world of run {opts.run} on {opts.router or opts.endpoint}, config digest {config_digest(cfg)}",
           flush=True)
     reason = serve_world_files(cfg, opts, out, secret=secret)
@@ -246,6 +273,10 @@ def merge(out: str | Path, parts: list[str] | None = None) -> ActorRun:
             (out / "parts").mkdir(exist_ok=True)
             for part in found:
                 shutil.copy2(part, out / "parts" / part.name)
+    try:
+        merge_parts(out, cfg.n_modules)  # refused before anything is written: every module needs a policy
+    except RuntimeError as exc:
+        raise ValueError(f"merge: {exc}; give the --out directories of every srmr modules process") from None
     result = collect(cfg, out)
     _finish(cfg, out, result, quiet=False)
     return result

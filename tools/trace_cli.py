@@ -9,6 +9,7 @@ import argparse
 import asyncio
 import base64
 import json
+import os
 from pathlib import Path
 
 from srmr_actors.config import RunConfig
@@ -16,6 +17,7 @@ from srmr_actors.trace.reader import Trace, read_trace, recording_summary
 from srmr_actors.transport.options import ActorOptions
 
 from .flags import add_actor_flags
+from .watched import TIMEOUT_S, Watched, add_watch_flags, watched_run
 
 __all__ = ["export", "info", "record", "register", "render", "replay", "summary_line", "verify"]
 
@@ -39,15 +41,20 @@ def _load(path: str | Path) -> Trace:
     return trace
 
 
-def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = None,
+def record(watched: Watched, trace: str | Path, *, listen: str | None = None,
            config: str | Path | None = None, duration: float | None = None, until_world_stops: bool = True,
-           network: ActorOptions | None = None) -> dict:
-    """Record run ``run`` until the world stops it (or ``duration``, or Ctrl-C); returns the summary.
-
-    ``config``: a results directory's config.json, kept as the trace's ``srmr.config`` metadata.
-    ``network``: the run's router, certificates and Zenoh config file (docs/DEPLOY.md).
+           network: ActorOptions | None = None, timeout: float = ActorOptions().startup_timeout) -> dict:
+    """Record the ``watched`` run (its id, endpoint and credential, tools/watched.py) until the world
+    stops it (or ``duration``, or Ctrl-C); returns the summary. Hearing nothing of the run within
+    ``timeout`` seconds (its world's token or any message) raises TimeoutError in one line and leaves
+    ``trace`` as it was; the file appears when the recording ends. ``config``: a results directory's
+    config.json, kept as the trace's ``srmr.config`` metadata. ``network``: the run's router,
+    certificates and Zenoh config file (docs/DEPLOY.md).
     """
     from srmr_actors.trace.recorder import record as record_run
+
+    run, target = watched.run, Path(trace)
+    partial = target.with_name(f".{target.name}.recording")
 
     meta = None
     if config is not None:
@@ -57,11 +64,16 @@ def record(run: str, endpoint: str, trace: str | Path, *, listen: str | None = N
         meta = {"config": RunConfig.from_dict(saved["config"]).to_json(),
                 "options": json.dumps(saved.get("options", {}), sort_keys=True)}
     try:
-        asyncio.run(record_run(trace, run, endpoint, listen=listen, config=meta, duration=duration,
-                               until_world_stops=until_world_stops, network=network,
-                               on_ready=lambda: print(f"recording run {run} into {trace}", flush=True)))
+        asyncio.run(record_run(partial, run, watched.endpoint, listen=listen, config=meta, duration=duration,
+                               until_world_stops=until_world_stops, network=network, wait_for_world=timeout,
+                               secret=watched.secret, observer=watched.observer,
+                               on_subscribed=lambda: print(f"recording run {run} into {trace}", flush=True)))
     except KeyboardInterrupt:
         pass  # the recording was cancelled and the file closed on the way out
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
+    os.replace(partial, target)
     print(summary_line(trace))
     return recording_summary(trace)
 
@@ -171,9 +183,14 @@ def _network(args: argparse.Namespace, run: str) -> ActorOptions:
 
 
 def _record(args: argparse.Namespace) -> int:
-    record(args.run, args.endpoint, args.trace or f"trace-{args.run}.mcap", listen=args.listen,
-           config=args.config, duration=args.duration, until_world_stops=args.until_stop,
-           network=_network(args, args.run))
+    source = args.from_dir
+    watched = watched_run(source, args.run, args.endpoint or (None if source else _DEFAULT_ENDPOINT),
+                          args.secret_file)
+    config = args.config or (Path(source) / "config.json" if source else None)
+    timeout = args.timeout or (TIMEOUT_S if source else ActorOptions().startup_timeout)
+    record(watched, args.trace or f"trace-{watched.run}.mcap", listen=args.listen, config=config,
+           duration=args.duration, until_world_stops=args.until_stop, network=_network(args, watched.run),
+           timeout=timeout)
     return 0
 
 
@@ -213,10 +230,14 @@ def _export(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add record, replay, render and trace (info) to the ``srmr`` subcommands."""
     p = sub.add_parser("record", help="record a running run's messages to an MCAP trace")
-    p.add_argument("--run", "--run-id", dest="run", required=True, metavar="ID", help="run id: records srmr/<ID>/**")
-    p.add_argument("--endpoint", default=_DEFAULT_ENDPOINT, metavar="tcp/IP:PORT",
-                   help=f"the world service's endpoint to connect to (default: {_DEFAULT_ENDPOINT})")
-    p.add_argument("--trace", metavar="FILE", help="MCAP file to write (default: trace-<ID>.mcap)")
+    p.add_argument("--from", dest="from_dir", metavar="DIR", help="the results directory of a running srmr run: "
+                   "its config.json names the run and endpoint, its observer.key lets the recorder in")
+    p.add_argument("--run", "--run-id", dest="run", metavar="ID", help="run id: records srmr/<ID>/** "
+                   "(default: the --from directory's)")
+    p.add_argument("--endpoint", metavar="tcp/IP:PORT", help="the world service's endpoint to connect to "
+                   f"(default: the --from directory's, else {_DEFAULT_ENDPOINT})")
+    p.add_argument("--trace", "--out", dest="trace", metavar="FILE",
+                   help="MCAP file to write (default: trace-<ID>.mcap)")
     p.add_argument("--listen", metavar="tcp/IP:PORT",
                    help="also listen here; module processes given this as their --endpoint bootstrap through "
                         "the recorder, so nothing they send is missed")
@@ -224,6 +245,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "(replay --verify and render need it)")
     add_actor_flags(p, _NETWORK)
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: no limit)")
+    add_watch_flags(p, default=None, default_text=f"{TIMEOUT_S:g} with --from, else "
+                    f"{ActorOptions().startup_timeout:g}, for a run that may start later")
     p.add_argument("--until-stop", action=argparse.BooleanOptionalAction, default=True,
                    help="stop when the world ends the run (default: yes)")
     p.set_defaults(func=_record)

@@ -10,35 +10,31 @@ from pathlib import Path
 from srmr_actors.transport.options import ActorOptions
 
 from .flags import add_actor_flags
+from .watched import TIMEOUT_S, add_watch_flags, watched_run
 
 __all__ = ["register", "source_of", "view", "view_process"]
 
 
-def source_of(target: str | None, endpoint: str | None, run: str | None, timeout: float = 10.0,
-              network: ActorOptions | None = None):
-    """What to show: a trace file, a results directory's run (its config.json names the run id and
-    endpoint), or ``--endpoint`` with ``--run-id`` (found through the world's token when omitted).
-    ``network``: the run's router, certificates and Zenoh config file (docs/DEPLOY.md)."""
+def source_of(target: str | None, endpoint: str | None, run: str | None, timeout: float = TIMEOUT_S,
+              network: ActorOptions | None = None, secret_file: str | None = None):
+    """What to show: a trace file, a results directory's run (tools/watched.py: its config.json names
+    the run id and endpoint, its observer.key the credential), or ``--endpoint`` with ``--run-id``
+    (found through the world's token when omitted). A live view that hears nothing of its run within
+    ``timeout`` seconds ends in one line. ``network``: the run's router, certificates and Zenoh config
+    file (docs/DEPLOY.md); ``secret_file``: a hand-started run's secret."""
     from srmr_actors.view.server import LiveSource, TraceSource, find_run
 
-    if target is not None:
-        path = Path(target)
-        if path.suffix == ".mcap":
-            if not path.is_file():
-                raise ValueError(f"trace {path} does not exist")
-            return TraceSource(path)
-        config = path / "config.json"
-        if not config.is_file():
-            raise ValueError(f"{path} is neither a trace (.mcap) nor a results directory with config.json")
-        options = json.loads(config.read_text()).get("options") or {}
-        if "endpoint" not in options:
-            raise ValueError(f"{config} names no actor run (no options.endpoint): srmr view shows srmr run's runs")
-        endpoint, run = endpoint or options["endpoint"], run or options.get("run")
-    if endpoint is None:
+    if target is not None and Path(target).suffix == ".mcap":
+        if not Path(target).is_file():
+            raise ValueError(f"trace {target} does not exist")
+        return TraceSource(Path(target))
+    if target is None and endpoint is None:
         raise ValueError("say what to show: a TRACE.mcap, a results DIR of a running srmr run, or --endpoint")
-    if run is None:
+    network = (network or ActorOptions()).replace(startup_timeout=timeout)
+    if target is None and run is None:
         run = asyncio.run(find_run(endpoint, timeout, network))
-    return LiveSource(endpoint, run, network)
+    watched = watched_run(target, run, endpoint, secret_file)
+    return LiveSource(watched.endpoint, watched.run, network, watched.secret, watched.observer)
 
 
 def view(source, port: int = 0) -> None:
@@ -46,14 +42,21 @@ def view(source, port: int = 0) -> None:
     from srmr_actors.view.server import serve
 
     what = f"trace {source.path}" if hasattr(source, "path") else f"run {source.run} at {source.endpoint}"
+    address = []
 
     def ready(url: str) -> None:
+        address.append(url)
         print(f"srmr view of {what}: {url} (Ctrl-C stops)", flush=True)
 
+    def ended(reason: str) -> None:
+        print(f"{what} has ended ({reason}); {address[0]} keeps its last state (Ctrl-C stops)", flush=True)
+
     try:
-        asyncio.run(serve(source, port=port, on_ready=ready))
+        asyncio.run(serve(source, port=port, on_ready=ready, on_end=ended))
     except KeyboardInterrupt:
         pass
+    except (TimeoutError, ConnectionError):  # the run's, said in one line already
+        raise
     except OSError as exc:
         raise RuntimeError(f"cannot serve on 127.0.0.1:{port}: {exc.strerror or exc}") from None
 
@@ -80,7 +83,7 @@ def view_process(opts_json: str, port: int, ready, secret: str | None = None) ->
 def _main(args: argparse.Namespace) -> int:
     network = ActorOptions(listen=args.listen or "", router=args.router or "", tls=args.tls or "",
                            zenoh_config=args.zenoh_config or "")
-    view(source_of(args.target, args.endpoint, args.run, args.timeout, network), args.port)
+    view(source_of(args.target, args.endpoint, args.run, args.timeout, network, args.secret_file), args.port)
     return 0
 
 
@@ -94,6 +97,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the run id (default: the run whose world answers at --endpoint)")
     add_actor_flags(p, ("listen", "router", "tls", "zenoh_config"))
     p.add_argument("--port", type=int, default=0, help="the page's port on 127.0.0.1 (default: a free one)")
-    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the world when looking up the run id (default: 10)")
+    add_watch_flags(p)
     p.set_defaults(func=_main)

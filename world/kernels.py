@@ -14,19 +14,21 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .actions import DX, DY
+from .actions import DX, DY, N_ACTIONS
 from .observation import N_MOORE, SUPPORT_BIT
 
 __all__ = [
     "SUPPORT_OFF", "SUPPORT_1HOP", "SUPPORT_MULTIHOP", "RULE_FREEZE", "RULE_NO_OVERHANG", "NO_HOLES",
     "Search", "new_search", "new_euler", "euler_sum", "observe", "observation", "lacks_support", "local_legality",
-    "splits_robot", "legal_bits", "move", "step", "is_cut_vertex",
+    "splits_robot", "legal_bits", "move", "step", "is_cut_vertex", "turn_views", "step_many", "ALL_BITS",
 ]
 
 SUPPORT_OFF, SUPPORT_1HOP, SUPPORT_MULTIHOP = 0, 1, 2
 RULE_FREEZE, RULE_NO_OVERHANG = 0, 1
 NO_HOLES = 4
 """The Euler sum 4 (components - holes) of a robot in one piece without a hole."""
+ALL_BITS = (1 << N_ACTIONS) - 1
+"""Legal bits with every action set: a mask without pre-screening."""
 
 
 class Search(NamedTuple):
@@ -399,3 +401,29 @@ def step(grid, ox, oy, pos, i, a, support, rule, search, euler) -> bool:
         return False
     move(grid, ox, oy, pos, i, a, euler)
     return True
+
+
+@njit(cache=True)
+def turn_views(grid, ox, oy, pos, ids, support, rule, search, euler, legal, obs, masks) -> None:
+    """Observation and legal bits of each module in ``ids`` on the lattice as it is, in one call (a
+    timestep's batch from Python pays one dispatch, not two per module); ``legal`` False: every bit set."""
+    for k in range(ids.shape[0]):
+        i = ids[k]
+        obs[k] = observation(grid, ox, oy, pos[i, 0], pos[i, 1], support)
+        masks[k] = legal_bits(grid, ox, oy, pos, i, support, rule, search, euler) if legal else ALL_BITS
+
+
+@njit(cache=True)
+def step_many(grid, ox, oy, pos, ids, actions, start, support, rule, search, euler) -> int:
+    """:func:`step` for ``ids[start:]`` in order, by ``actions``. Stops after a move that takes its
+    module within two cells of the grid's edge and returns the index after it, so that the caller can
+    grow the grid before the next move reads past it; -1 once every move is applied."""
+    w, h = grid.shape
+    for k in range(start, ids.shape[0]):
+        i = ids[k]
+        if step(grid, ox, oy, pos, i, actions[k], support, rule, search, euler):
+            x = pos[i, 0] + ox
+            y = pos[i, 1] + oy
+            if x < 2 or y > h - 3 or x > w - 3:
+                return k + 1
+    return -1

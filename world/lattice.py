@@ -139,6 +139,36 @@ class Lattice:
         self._ensure_room(int(i))
         return True
 
+    def _check_ids(self, ids: Sequence[int]) -> np.ndarray:
+        if len(ids) and (min(ids) < 0 or max(ids) >= self.n):  # numpy's reductions cost more on a handful
+            raise IndexError(f"module ids {list(ids)} out of range 0..{self.n - 1}")
+        return np.array(ids, dtype=np.int64)
+
+    def turn_views(self, ids: Sequence[int], legal: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(observations, legal bits) of the modules ``ids`` on the lattice as it is: what
+        :meth:`observe` and :meth:`legal_bits` give each, in one compiled call. ``legal`` False sets
+        every bit (no pre-screening)."""
+        ids = self._check_ids(ids)
+        obs, bits = np.empty(len(ids), np.int64), np.empty(len(ids), np.int64)
+        K.turn_views(self._grid, self._ox, self._oy, self._pos, ids, self._support, self._rule, self._search,
+                     self._euler, bool(legal), obs, bits)
+        return obs, bits
+
+    def step_many(self, ids: Sequence[int], actions: Sequence[int]) -> None:
+        """:meth:`step` of each module of ``ids`` by its action, in order, in compiled calls."""
+        ids = self._check_ids(ids)
+        if len(actions) != len(ids):
+            raise ValueError(f"{len(actions)} actions for {len(ids)} modules")
+        if len(actions) and (min(actions) < 0 or max(actions) >= N_ACTIONS):
+            raise ValueError(f"actions {list(actions)} out of range 0..{N_ACTIONS - 1}")
+        actions = np.array(actions, dtype=np.int64)
+        going_on = 0
+        while going_on >= 0:
+            going_on = K.step_many(self._grid, self._ox, self._oy, self._pos, ids, actions, going_on,
+                                   self._support, self._rule, self._search, self._euler)
+            if going_on >= 0:
+                self._build_grid()  # the move before ids[going_on] came near the grid's edge
+
     def lacks_support(self, i: int, mode: str) -> bool:
         """Whether module i lacks support under ``"1hop"`` or ``"multihop"`` signalling."""
         i = self._check_id(i)

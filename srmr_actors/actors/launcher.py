@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import RunConfig, same_setup
+from ..config import ACTOR_MAX_MODULES, RunConfig, same_setup
 from ..files import module_part
 from ..parent_watch import stop_with_parent
 from ..transport.options import ActorOptions
@@ -43,7 +43,16 @@ def split_ids(n: int, procs: int) -> list[list[int]]:
 
 
 class RunFailed(RuntimeError):
-    """A run, or one part of it, ended otherwise than by finishing; the message is the line to show."""
+    """A run, or one part of it, ended otherwise than by finishing; the message is the line to show.
+
+    ``reason`` is that line, ``files`` the results files the run left (names in its results directory),
+    ``result`` the :class:`ActorRun` of what it kept (None when it failed before it started)."""
+
+    def __init__(self, reason: str, *, files: tuple[str, ...] = (), result: ActorRun | None = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.files = tuple(files)
+        self.result = result
 
 
 def _quiet_interrupts() -> None:
@@ -196,12 +205,15 @@ def merge_parts(out: Path, n: int) -> tuple[np.ndarray, dict[str, int], dict[int
     episodes: dict[int, int] = {}
     rejects: dict[str, int] = {}
     for part in sorted((out / "parts").glob("modules-*.npz")):
-        with np.load(part) as data:
-            for mid, th, ep in zip(data["ids"], data["theta"], data["episodes"]):
-                thetas[int(mid)] = th
-                episodes[int(mid)] = int(ep)
-            for kind, count in json.loads(str(data["rejects"])).items():
-                rejects[kind] = rejects.get(kind, 0) + count
+        try:
+            with np.load(part, allow_pickle=False) as data:
+                for mid, th, ep in zip(data["ids"], np.array(data["theta"], np.float64), data["episodes"]):
+                    thetas[int(mid)] = th
+                    episodes[int(mid)] = int(ep)
+                for kind, count in json.loads(str(data["rejects"])).items():
+                    rejects[kind] = rejects.get(kind, 0) + int(count)
+        except Exception as exc:  # noqa: BLE001 - a damaged archive fails in any of numpy's and zipfile's ways
+            raise RuntimeError(f"{part} is damaged ({type(exc).__name__}: {exc})") from None
     missing = sorted(set(range(n)) - set(thetas))
     if missing:
         raise RuntimeError(f"no policy was saved for modules {missing}")
@@ -219,7 +231,8 @@ class ActorRun:
     world: dict
     seconds: float
     failure: str = ""
-    """Empty if every part finished; else the one line that says what went wrong first."""
+    """Empty if every part finished; else the one line that says what went wrong first (run_actors
+    raises it as RunFailed, whose ``result`` this is)."""
     files: tuple[str, ...] = ()
     """The results files the run left in ``out`` (names), for the summary."""
 
@@ -244,17 +257,35 @@ async def _watch_progress(opts: ActorOptions, on_end: Callable[[int, float], Non
                 on_end(m.ep, m.body.get("reward", 0.0))
 
 
-def check_before_launch(opts: ActorOptions, out: Path) -> None:
-    """What would fail later, refused now with one line and before any process starts: a bad or
-    taken endpoint, a results directory that cannot be written."""
+def check_before_launch(cfg: RunConfig, opts: ActorOptions, out: Path) -> None:
+    """What would fail later, refused now with one line and before any process starts: a robot larger
+    than the actor engine takes, a Zenoh config file zenoh refuses, a bad or taken endpoint, a results
+    directory that cannot be written."""
     from ..files import check_writable
-    from ..transport.config import listen_refusal
+    from ..transport.config import listen_refusal, user_zenoh_config
 
+    if cfg.n_modules > ACTOR_MAX_MODULES:
+        raise ValueError(f"shape {cfg.final_shape.name} has {cfg.n_modules:,} modules; the actor engine "
+                         f"takes at most {ACTOR_MAX_MODULES:,} (srmr learn takes more)")
+    if opts.zenoh_config:
+        user_zenoh_config(opts.zenoh_config)
     # ValueError for tls/... (without --tls), localhost, port 174813; through a router the world listens nowhere
     refusal = None if opts.router else listen_refusal(opts.listen or opts.endpoint, tls=bool(opts.tls))
     if refusal:
         raise RunFailed(refusal)
     check_writable(out)
+
+
+def _warn_replaced_credentials(opts: ActorOptions) -> None:
+    """One line on stderr naming the user's Zenoh credential settings the run's own replace (each part
+    also logs those of its session)."""
+    from ..transport.config import (CREDENTIAL_SETTINGS, user_settings, user_zenoh_config,
+                                    warn_replaced_credentials)
+
+    if opts.zenoh_config:
+        theirs = user_settings(user_zenoh_config(opts.zenoh_config), CREDENTIAL_SETTINGS)
+        warn_replaced_credentials(opts.zenoh_config, list(theirs),
+                                  lambda line: print(f"warning: {line}", file=sys.stderr, flush=True))
 
 
 def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
@@ -271,6 +302,7 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
 
     ``secure``: the run gets a fresh secret, handed to every child as a spawn argument, and its
     sessions authenticate with it (transport/auth.py): a process without it cannot connect.
+    ``out/observer.key`` (mode 0600) keeps the observer's credential alone, for watchers.
 
     ``trace=FILE`` records every message of the run to an MCAP file (``srmr run --trace``): the
     recorder process reaches the world before the modules start (they bootstrap through it, so
@@ -280,14 +312,17 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     has ended (fault tests); the kill time and the episodes ended by then go into world.json as
     ``killed_at`` and ``killed_after_episode``.
 
-    Whatever ends the run, the results of every completed episode are written; a part that failed
-    is named in ``ActorRun.failure`` (KeyboardInterrupt is re-raised after the results are written).
+    Whatever ends the run, the results of every completed episode are written; then a run of which a
+    part failed raises :class:`RunFailed` (its one line, the files written and the ActorRun of what was
+    kept), and KeyboardInterrupt is re-raised.
     """
     from ..files import drop_partial_writes
-    from ..transport.auth import new_secret
+    from ..transport.auth import OBSERVER_KEY, new_secret, write_observer_key
 
     out = Path(out)
-    check_before_launch(opts, out)
+    check_before_launch(cfg, opts, out)
+    if secure or opts.tls:
+        _warn_replaced_credentials(opts)
     for stale in [*out.glob("*.error"), *out.glob("*.log"),
                   *((out / "parts").glob("*.npz") if (out / "parts").exists() else ())]:
         stale.unlink()
@@ -295,6 +330,10 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
         secret = new_secret()
     if not secure:
         secret = None
+    if secret is not None:  # what lets srmr view DIR and srmr record --from DIR in: subscribing only
+        write_observer_key(out / OBSERVER_KEY, secret)
+    else:
+        (out / OBSERVER_KEY).unlink(missing_ok=True)
     if agree_values is not None and not opts.value_bound:  # receivers bound agreed values by the largest
         opts = opts.replace(value_bound=float(np.abs(agree_values).max()) or 1.0)
     ctx = mp.get_context("spawn")
@@ -359,6 +398,8 @@ def run_actors(cfg: RunConfig, opts: ActorOptions, out: str | Path, *,
     result = collect(cfg, out, seconds, killed, failure)
     if interrupted:
         raise KeyboardInterrupt
+    if result.failure:
+        raise RunFailed(result.failure, files=result.files, result=result)
     return result
 
 
@@ -458,7 +499,11 @@ def collect(cfg: RunConfig, out: Path, seconds: float | None = None, extra: dict
     from ..policy import save_policy
     from .metrics import read_metrics
 
-    world = json.loads((out / "world.json").read_text()) if (out / "world.json").exists() else {}
+    try:
+        world = json.loads((out / "world.json").read_text())
+        world = world if isinstance(world, dict) else {}
+    except (OSError, ValueError):  # none yet, or damaged: what follows writes it anew
+        world = {}
     theta = None
     if (out / "parts").exists() and any((out / "parts").glob("modules-*.npz")):
         try:
@@ -510,7 +555,7 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
         if not same_setup(json.loads((out / "trial.json").read_text()), json.loads(json.dumps(setup))):
             raise RunFailed(f"{out} holds part of a trial of another setup; remove it to start that trial over")
         try:
-            point = resume_point(out, split_ids(cfg.n_modules, procs))
+            point = resume_point(out, split_ids(cfg.n_modules, procs), cfg)
         except ValueError as exc:
             # cut short before every part checkpointed: start over, unless that would throw away
             # more than the first checkpoints' worth of episodes (a damaged or half-copied trial)
@@ -535,9 +580,11 @@ def learn_over_zenoh(cfg: RunConfig, out: str | Path, *, delay: str = "0", loss:
             progress(episodes - counted)
             counted = episodes
 
-    result = run_actors(cfg, opts, out, on_end=(lambda ep, r: count_to(ep + 1)) if progress else None, resume=point)
-    if result.failure:
-        raise RunFailed(f"actor run in {out}: {result.failure}")
+    try:
+        result = run_actors(cfg, opts, out, on_end=(lambda ep, r: count_to(ep + 1)) if progress else None,
+                            resume=point)
+    except RunFailed as exc:
+        raise RunFailed(f"actor run in {out}: {exc.reason}", files=exc.files, result=exc.result) from None
     count_to(len(result.rewards))
     if point is None:
         return result
@@ -551,7 +598,7 @@ def resumable_episodes(out: str | Path) -> int:
 
     try:
         setup = json.loads(Path(out, "trial.json").read_text())
-        blocks = split_ids(RunConfig.from_dict(setup["config"]).n_modules, setup["procs"])
-        return resume_point(Path(out), blocks).episode
+        cfg = RunConfig.from_dict(setup["config"])
+        return resume_point(Path(out), split_ids(cfg.n_modules, setup["procs"]), cfg).episode
     except (OSError, ValueError, KeyError, TypeError):
         return 0

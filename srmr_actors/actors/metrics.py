@@ -41,13 +41,22 @@ def metrics_columns(records: list[EpisodeRecord]) -> dict[str, list]:
     return {col: [getattr(r, name) for r in records] for col, name in _COLUMNS.items()}
 
 
-def read_records(path: str | Path, limit: int, turns: int) -> list[EpisodeRecord]:
-    """The first ``limit`` rows of metrics.csv as records (``turns`` per episode: steps x modules)."""
+def read_records(path: str | Path, limit: int | None, turns: int) -> list[EpisodeRecord]:
+    """The first ``limit`` rows of metrics.csv as records (``turns`` per episode: steps x modules);
+    ValueError naming the file and row for a damaged one (a missing column, a value that is no number,
+    episodes out of order)."""
     types = {f.name: f.type for f in fields(EpisodeRecord)}
-    rows = read_csv_rows(path, limit)
     cast = {"int": int, "float": float}
-    return [EpisodeRecord(turns=turns, **{name: cast[types[name]](r[col]) for col, name in _COLUMNS.items()})
-            for r in rows]
+    records = []
+    for k, r in enumerate(read_csv_rows(path, limit)):
+        try:
+            rec = EpisodeRecord(turns=turns, **{name: cast[types[name]](r[col]) for col, name in _COLUMNS.items()})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path} is damaged at episode row {k + 1} ({type(exc).__name__}: {exc})") from None
+        if rec.episode != k + 1:
+            raise ValueError(f"{path} is damaged at episode row {k + 1} (it says episode {rec.episode})")
+        records.append(rec)
+    return records
 
 
 @dataclass(frozen=True)
@@ -63,7 +72,11 @@ class Metrics:
 
 
 def read_metrics(out: str | Path, limit: int | None = None) -> Metrics:
-    """The rewards and summed wall time of a results directory's metrics.csv (none if it has none)."""
+    """The rewards and summed wall time of a results directory's metrics.csv (none if it has none);
+    ValueError naming the file for a damaged one."""
     path = Path(out) / "metrics.csv"
     rows = read_csv_rows(path, limit) if path.exists() else []
-    return Metrics(np.array([float(r["reward"]) for r in rows]), float(sum(float(r["wall_s"]) for r in rows)))
+    try:
+        return Metrics(np.array([float(r["reward"]) for r in rows]), float(sum(float(r["wall_s"]) for r in rows)))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path} is damaged ({type(exc).__name__}: {exc})") from None

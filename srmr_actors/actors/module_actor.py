@@ -174,6 +174,13 @@ class OwnValues:
             del self._sent[payload]
 
 
+_BEAT_S = 0.5
+_STALL_S = 3.0
+"""A gap between heartbeats this long means the process stood still (a compile or a GC pause is shorter)."""
+_STALL_RECENT_S = 5.0
+"""How soon after a stall the world's token must vanish for the stall to be the cause."""
+
+
 class ModuleHost:
     """A process's module actors on one Zenoh session, sharing the agreement inbox."""
 
@@ -259,19 +266,40 @@ class ModuleHost:
                 return
 
     async def watch_world(self) -> None:
-        """The world's token going away ends this process too."""
+        """The world's token going away ends this process too. A token lost right after this process
+        itself stood still (stopped, SIGSTOP, or starved) is this process's stall, not the world's
+        end: its session lapsed while it ran nothing, so the stall is what the reason names."""
         seen = False
-        async for p in self.bus.watch_liveliness(keys.alive_world(self.opts.run)):
-            if p.alive:
-                seen = True
-            elif seen:
-                # a world that finished sent its stop just before it left: give that the last word
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self.stopped.wait(), 2.0)
-                if not self.stopped.is_set():
-                    self.stop_reason = "the world service went away"
-                    self.stopped.set()
-                return
+        self._stall = (0.0, 0.0)  # (longest recent gap between heartbeats, when it ended)
+        beat = asyncio.create_task(self._heartbeat())
+        try:
+            async for p in self.bus.watch_liveliness(keys.alive_world(self.opts.run)):
+                if p.alive:
+                    seen = True
+                elif seen:
+                    # a world that finished sent its stop just before it left: give that the last word
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(self.stopped.wait(), 2.0)
+                    if not self.stopped.is_set():
+                        stalled, ended = self._stall
+                        recent = time.monotonic() - ended < _STALL_RECENT_S
+                        self.stop_reason = (f"stalled: no heartbeat for {stalled:.1f} s (the process was "
+                                            "stopped or starved), and the world dropped it meanwhile"
+                                            if stalled >= _STALL_S and recent else "the world service went away")
+                        self.stopped.set()
+                    return
+        finally:
+            beat.cancel()
+
+    async def _heartbeat(self) -> None:
+        """Tick every _BEAT_S; the longest recent gap between ticks (and when it ended) is ``_stall``."""
+        last = time.monotonic()
+        while True:
+            await asyncio.sleep(_BEAT_S)
+            now = time.monotonic()  # CLOCK_MONOTONIC runs on while the process is stopped
+            if now - last - _BEAT_S > self._stall[0] or now - self._stall[1] > _STALL_RECENT_S:
+                self._stall = (now - last - _BEAT_S, now)
+            last = now
 
     async def wait_for_world(self) -> None:
         """The world of this run computing this config, or JoinRefused saying what is there instead."""

@@ -28,11 +28,12 @@ from ..learning.agreement_vector import REWARD, pack, unpack, vector_length
 from ..learning.gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
 from ..streams import lost_messages, module_rng, world_rng
 from .checkpoint import TrainState
+from .updates import AGREE_ALL, AGREE_REWARD, CENTRALIZED, LOCAL, agreed_update
+from .virtual_time import Clock, clock_of, learn_async
 
 __all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board", "Policy", "Rules", "Learning", "Draws",
            "BlockOut", "Graph", "Rounds"]
 
-CENTRALIZED, LOCAL, AGREE_REWARD, AGREE_ALL = 0, 1, 2, 3
 LEARNER_CODES = {"centralized": CENTRALIZED, "local": LOCAL, "agree-reward": AGREE_REWARD, "agree-all": AGREE_ALL}
 _DRAWS_PER_BLOCK = 4_000_000  # uniforms pre-drawn per block: bounds memory at 10,000 modules
 
@@ -101,6 +102,8 @@ class Learning(NamedTuple):
     rounds: int
     eps: float
     theta_rounds: int
+    clock: Clock
+    """How async agreement runs in virtual time (``clock.asynchronous`` false: synchronous rounds)."""
 
 
 class Draws(NamedTuple):
@@ -367,6 +370,65 @@ def _play(board, policy, rules, u_world, u_mod, counters, scratch):
 
 
 @njit(cache=True)
+def _agreement_vectors(learner, policy, counters, r):
+    """Each module's agreement vector (its reward; agree-all: and its counter tables, packed on the
+    union of rows visited this episode, returned with it), marking the rows the updates will change."""
+    dirty = policy.dirty
+    n_oa, e_oa, rows, n_rows = counters.n_oa, counters.e_oa, counters.rows, counters.n_rows
+    n, n_obs = r.shape[0], dirty.shape[0]
+    urows = np.empty(n_obs, dtype=np.int64)
+    nu = 0
+    if learner == AGREE_REWARD:
+        X = np.empty((n, 1))
+        for i in range(n):
+            X[i, REWARD] = r[i]
+            for k in range(n_rows[i]):
+                dirty[rows[i, k]] = True
+        return X, urows, nu
+    union = np.zeros(n_obs, dtype=np.bool_)
+    for i in range(n):
+        for k in range(n_rows[i]):
+            union[rows[i, k]] = True
+    for o in range(n_obs):
+        if union[o]:
+            urows[nu] = o
+            nu += 1
+            dirty[o] = True
+    X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
+    for i in range(n):
+        pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
+    return X, urows, nu
+
+
+@njit(cache=True)
+def _learn_async(learning, policy, X, urows, nu, alpha, graph, hat, episode, counters) -> tuple[float, int]:
+    """Agreement, updates and theta mixing of one episode in virtual time (``engine.virtual_time``)."""
+    n, m = X.shape
+    push_sum = learning.alg == PUSH_SUM
+    x0 = np.empty((n, m + (1 if push_sum else 0)))
+    x0[:, :m] = X
+    if push_sum:
+        x0[:, m] = 1.0
+    rows = np.empty(policy.dirty.shape[0], dtype=np.int64)
+    n_mix = 0
+    for o in range(policy.dirty.shape[0]):
+        if policy.dirty[o] and not policy.frozen[o]:
+            rows[n_mix] = o
+            n_mix += 1
+    rounds_run = np.zeros(n, dtype=np.int64)
+    agreed = learn_async(x0, policy, counters, learning, alpha, urows, nu, hat, rows, n_mix, graph, episode,
+                         rounds_run)
+    mean_r = 0.0
+    for i in range(n):
+        mean_r += X[i, REWARD]
+    mean_r /= n
+    err = 0.0
+    for i in range(n):
+        err = max(err, abs(agreed[i] - mean_r))
+    return err, rounds_run.max()
+
+
+@njit(cache=True)
 def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> tuple[float, int]:
     """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3), then theta mixing if the run
     mixes; returns the reward agreement error and the agreement rounds run. ``hat`` is two (O, 9)
@@ -387,38 +449,14 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> t
         return 0.0, 0
     indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, board.pos)
     graph = Graph(indptr, indices, board.pos)
+    X, urows, nu = _agreement_vectors(learning.learner, policy, counters, r)
+    if learning.clock.asynchronous:
+        return _learn_async(learning, policy, X, urows, nu, alpha, graph, hat, episode, counters)
     used = np.zeros(1, dtype=np.int64)
     k = min(lost.shape[0], learning.rounds)
-    sched = Rounds(learning.alg, learning.rounds, 0, learning.eps, lost[:k])
-    if learning.learner == AGREE_REWARD:
-        X = np.empty((n, 1))
-        for i in range(n):
-            X[i, REWARD] = r[i]
-        est = _agree(X, graph, sched, used)
-        for i in range(n):
-            gaps_update(theta[i], expt[i], n_oa[i], e_oa[i], rows[i], n_rows[i], alpha * est[i, REWARD], frozen)
-            for k in range(n_rows[i]):
-                dirty[rows[i, k]] = True
-    else:  # agree-all: reward and both counter tables, on the union of visited rows
-        union = np.zeros(theta.shape[1], dtype=np.bool_)
-        for i in range(n):
-            for k in range(n_rows[i]):
-                union[rows[i, k]] = True
-        urows = np.empty(theta.shape[1], dtype=np.int64)
-        nu = 0
-        for o in range(theta.shape[1]):
-            if union[o]:
-                urows[nu] = o
-                nu += 1
-                dirty[o] = True
-        X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
-        for i in range(n):
-            pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
-        est = _agree(X, graph, sched, used)
-        n_hat, e_hat = hat
-        for i in range(n):
-            unpack(est[i], urows, nu, n_hat, e_hat)
-            gaps_update(theta[i], expt[i], n_hat, e_hat, urows, nu, agreed_step(alpha, est[i, REWARD], n), frozen)
+    est = _agree(X, graph, Rounds(learning.alg, learning.rounds, 0, learning.eps, lost[:k]), used)
+    for i in range(n):
+        agreed_update(learning.learner, policy, counters, i, est[i], alpha, n, urows, nu, hat)
     m = learning.theta_rounds
     mix_theta(policy, graph, Rounds(learning.alg, m, episode * m, 0.0, lost[k:]))
     return _max_error(est, mean_r), used[0]
@@ -462,24 +500,25 @@ def run_block(board, policy, rules, learning, draws, out):
 
 
 def check_in_process(cfg: RunConfig) -> None:
-    """ValueError unless this engine can run ``cfg`` (synchronous agreement, turns without a clock)."""
-    if cfg.mode != "sync":
-        raise ValueError("the in-process engine runs synchronous agreement only; use srmr run for --mode async")
+    """ValueError unless this engine can run ``cfg`` (turns without a wall clock)."""
     if cfg.activation not in IN_PROCESS_ACTIVATIONS:
         raise ValueError(f"the in-process engine plays {' and '.join(IN_PROCESS_ACTIVATIONS)} turns; "
                          f"{cfg.activation} activation runs on wall-clock ticks: use srmr run")
 
 
 def initial_theta(cfg: RunConfig, n: int, theta0: np.ndarray | None) -> np.ndarray:
-    """Zeros, or a given table broadcast to every learner (shared: 1 group; else one per module)."""
+    """Zeros, or a given policy: one shared table (2-D, or 1 group) for every learner, or one table per
+    learner (1 for centralized, else one per module); any other shape is refused, naming both."""
     groups = 1 if cfg.learner == "centralized" else n
     theta = np.zeros((groups, cfg.n_obs, N_ACTIONS))
     if theta0 is not None:
         theta0 = np.asarray(theta0, dtype=np.float64)
-        if theta0.shape[-2:] != (cfg.n_obs, N_ACTIONS):
-            raise ValueError(f"initial theta has shape {theta0.shape}; need (..., {cfg.n_obs}, {N_ACTIONS})")
-        theta[:] = theta0.reshape(-1, cfg.n_obs, N_ACTIONS)[:groups] if theta0.ndim == 3 and len(theta0) >= groups \
-            else theta0.reshape(-1, cfg.n_obs, N_ACTIONS)[0]
+        tables = theta0.reshape(-1, *theta0.shape[-2:]) if theta0.ndim in (2, 3) else theta0
+        if tables.ndim != 3 or tables.shape[1:] != theta.shape[1:] or len(tables) not in (1, groups):
+            raise ValueError(f"initial policy of shape {theta0.shape} does not fit this run's {theta.shape} "
+                             f"({cfg.learner} on {n} modules, {cfg.n_obs} observations): give 1 shared table "
+                             f"or {groups}")
+        theta[:] = tables
     return theta
 
 
@@ -514,7 +553,7 @@ def train(
         raise ValueError(f"frozen rows mask has shape {frozen.shape}; need ({cfg.n_obs},)")
     stages = cfg.stages
     rules = Rules(cfg.prescreen, support_code(cfg.support), rule_code(cfg.support_rule), cfg.activation == "snapshot")
-    learning = Learning(learner, alg, cfg.rounds, cfg.agree_eps, cfg.theta_rounds)
+    learning = Learning(learner, alg, cfg.rounds, cfg.agree_eps, cfg.theta_rounds, clock_of(cfg))
     wrng = world_rng(cfg.seed)
     mrngs: list[np.random.Generator] = []
     theta = initial_theta(cfg, stages[0][0].n, theta0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +18,7 @@ import numpy as np
 from ..config import RunConfig
 from ..files import write_atomic
 
-__all__ = ["TrainState", "save_state", "load_state", "CHECKPOINT"]
+__all__ = ["TrainState", "save_state", "load_state", "check_same_config", "CHECKPOINT"]
 
 CHECKPOINT = "checkpoint.npz"
 """Name of a results directory's checkpoint file."""
@@ -75,3 +75,15 @@ def load_state(path: str | Path) -> TrainState:
     if not 0 < done <= cfg.episodes or len(state.rewards) != done or not np.isfinite(state.theta).all():
         raise ValueError(f"{path}: an inconsistent checkpoint (episode {done} of {cfg.episodes})")
     return state
+
+
+def check_same_config(checkpointed: RunConfig, configured: RunConfig, out: str | Path) -> None:
+    """Refuse (ValueError, one line naming the fields that differ) to resume ``out`` when its config.json
+    no longer holds the config its checkpoints were made with: the resumed run would compute the one
+    and be labelled the other. Both engines' resumes ask this."""
+    changed = [f.name for f in fields(RunConfig) if getattr(checkpointed, f.name) != getattr(configured, f.name)]
+    if changed:
+        what = ", ".join(f"{name} {getattr(configured, name)!r} in config.json but {getattr(checkpointed, name)!r} "
+                         "in the checkpoints" for name in changed)
+        raise ValueError(f"resume: {out}/config.json no longer matches its checkpoints ({what}); restore "
+                         "config.json, or start a new run")

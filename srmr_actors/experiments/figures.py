@@ -124,6 +124,8 @@ class LinePanel:
     lines: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]]
     xlabel: str = ""
     logx: bool = False
+    bands: bool = False
+    """Draw the spread as a shaded band around each line instead of error bars."""
 
 
 def lines_png(panels: Sequence[LinePanel], *, title: str) -> bytes:
@@ -134,6 +136,11 @@ def lines_png(panels: Sequence[LinePanel], *, title: str) -> bytes:
         for label, (x, m, se) in panel.lines.items():
             ref = "reference" in label
             colour = colours.setdefault(label.split(",")[0], f"C{len(colours)}")
+            if panel.bands:
+                x, m, se = (np.asarray(v, dtype=np.float64) for v in (x, m, se))
+                ax.plot(x, m, marker="o", ms=4, lw=1.2, color=colour, label=label)
+                ax.fill_between(x, m - se, m + se, color=colour, alpha=0.2, lw=0)
+                continue
             ax.errorbar(x, m, yerr=se, marker="x" if ref else "o", ms=4, capsize=3, lw=0.9 if ref else 1.2,
                         ls="--" if ref else "-", color=colour, label=label)
         if panel.logx:

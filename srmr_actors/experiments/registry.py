@@ -20,6 +20,7 @@ EXPERIMENT_MODULES: dict[str, str] = {
     "compare-learners": "srmr_actors.experiments.compare_learners",
     "stuck-alpha": "srmr_actors.experiments.stuck_alpha",
     "async-agreement": "srmr_actors.experiments.async_agreement",
+    "async-study": "srmr_actors.experiments.async_study",
 }
 
 

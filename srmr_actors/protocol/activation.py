@@ -30,8 +30,8 @@ class Turns(Protocol):
     alive: Collection[int]
 
     def draw_order(self) -> list[int]: ...
-    def ask(self, i: int, t: int, turn: int) -> Ask: ...
-    def apply(self, i: int) -> None: ...
+    def ask(self, t: int, ids: list[int], turns: list[int]) -> list[Ask]: ...
+    def apply(self, ids: list[int]) -> None: ...
     def end_timestep(self) -> None: ...
     def take_arrived(self) -> list[int]: ...
     def forget_all(self) -> None: ...
@@ -55,8 +55,8 @@ class Sequential(Activation):
         for t in range(ep.steps):
             for turn, i in enumerate(ep.draw_order()):
                 if i in ep.alive:
-                    yield [ep.ask(i, t, turn)]
-                    ep.apply(i)
+                    yield ep.ask(t, [i], [turn])
+                    ep.apply([i])
             ep.end_timestep()
 
 
@@ -67,9 +67,8 @@ class Snapshot(Activation):
     def play(self, ep: Turns) -> Iterator[list[Ask]]:
         for t in range(ep.steps):
             asked = [i for i in ep.draw_order() if i in ep.alive]
-            yield [ep.ask(i, t, turn) for turn, i in enumerate(asked)]
-            for i in asked:
-                ep.apply(i)
+            yield ep.ask(t, asked, list(range(len(asked))))
+            ep.apply(asked)
             ep.end_timestep()
 
 
@@ -80,15 +79,15 @@ class Free(Activation):
     timed = True
 
     def play(self, ep: Turns) -> Iterator[list[Ask]]:
-        asks = [ep.ask(i, 0, 0) for i in sorted(ep.alive)]
+        first = sorted(ep.alive)
+        asks = ep.ask(0, first, [0] * len(first))
         for tick in range(1, ep.steps + 1):
             yield asks
             arrived = ep.take_arrived()
-            for i in arrived:
-                ep.apply(i)
+            ep.apply(arrived)
             ep.end_timestep()
-            last = tick == ep.steps
-            asks = [] if last else [ep.ask(i, tick, turn) for turn, i in enumerate(arrived) if i in ep.alive]
+            again = [] if tick == ep.steps else [(turn, i) for turn, i in enumerate(arrived) if i in ep.alive]
+            asks = ep.ask(tick, [i for _, i in again], [turn for turn, _ in again])
         ep.forget_all()
 
 

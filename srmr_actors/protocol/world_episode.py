@@ -125,19 +125,25 @@ class WorldEpisode:
         """This timestep's turn order, from the world's stream (one draw per module, dead or alive)."""
         return [int(i) for i in turn_order(self.rng.random(self.n))]  # as many draws as skip_episodes skips
 
-    def ask(self, i: int, t: int, turn: int) -> Ask:
-        mask = self.lattice.legal_bits(i) if self.cfg.prescreen else ALL_LEGAL
-        self.awaiting[i] = t
-        return Ask(i, t, {"obs": self.lattice.observe(i), "mask": mask, "turn": turn})
+    def ask(self, t: int, ids: list[int], turns: list[int]) -> list[Ask]:
+        """Timestep t's observations of the modules ``ids`` (their turns ``turns``), on the lattice as it is."""
+        obs, masks = self.lattice.turn_views(ids, self.cfg.prescreen)
+        for i in ids:
+            self.awaiting[i] = t
+        return [Ask(i, t, {"obs": o, "mask": m, "turn": turn})
+                for i, o, m, turn in zip(ids, obs.tolist(), masks.tolist(), turns)]
 
-    def apply(self, i: int) -> None:
-        """Move module i by its answer, or NOP without one."""
-        self.awaiting.pop(i, None)
-        a = self.answers.pop(i, None)
-        if a is None:
-            self.missed += 1
-            a = 0
-        self.lattice.step(i, a)
+    def apply(self, ids: list[int]) -> None:
+        """Move the modules ``ids`` by their answers, in order (NOP without one)."""
+        actions = []
+        for i in ids:
+            self.awaiting.pop(i, None)
+            a = self.answers.pop(i, None)
+            if a is None:
+                self.missed += 1
+                a = 0
+            actions.append(a)
+        self.lattice.step_many(ids, actions)
 
     def take_arrived(self) -> list[int]:
         """The modules that answered since the last call, in arrival order."""

@@ -8,14 +8,15 @@ messages come in the order the recorder wrote them: its receive order.
 from __future__ import annotations
 
 import json
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
+from mcap.writer import MCAP0_MAGIC
 
 from srmr_actors.config import RunConfig
 
@@ -57,22 +58,37 @@ class Trace:
         if "config" not in meta:
             raise ValueError(f"trace {self.path} has no {CONFIG_METADATA!r} metadata with the run config; "
                              "record with srmr run --trace, or srmr record --config RESULTS/config.json")
-        return RunConfig.from_dict(json.loads(meta["config"]))
+        try:
+            return RunConfig.from_dict(json.loads(meta["config"]))
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"trace {self.path}: its {CONFIG_METADATA!r} metadata is damaged "
+                             f"({type(exc).__name__}: {exc})") from None
 
     @property
     def options(self) -> dict:
-        """The recorded run's ActorOptions as a dict ({} when unknown)."""
-        return json.loads(self.metadata.get(CONFIG_METADATA, {}).get("options", "{}"))
+        """The recorded run's ActorOptions as a dict ({} when unknown or damaged)."""
+        return _json_object(self.metadata.get(CONFIG_METADATA, {}).get("options"))
 
     @property
     def recording(self) -> dict:
-        """The recorder's own summary (counts, gaps), written on close; {} for a killed recorder."""
-        text = self.metadata.get(RECORDING_METADATA, {}).get("summary")
-        return json.loads(text) if text else {}
+        """The recorder's own summary (counts, gaps), written on close; {} for a killed recorder (or a
+        damaged summary)."""
+        return _json_object(self.metadata.get(RECORDING_METADATA, {}).get("summary"))
+
+
+def _json_object(text: str | None) -> dict:
+    """The JSON object in ``text``; {} when there is none (absent, or metadata bytes damaged)."""
+    try:
+        value = json.loads(text) if text else {}
+    except ValueError:
+        return {}
+    return value if isinstance(value, dict) else {}
 
 
 def _why(exc: BaseException) -> str:
-    return f"{type(exc).__name__}: {exc}" if str(exc) else "the file ends in the middle of a record"
+    if isinstance(exc, struct.error) or not str(exc):  # the parser asked for bytes past the end
+        return "the file ends in the middle of a record"
+    return f"{type(exc).__name__}: {exc}"
 
 
 def read_trace(path: str | Path) -> Trace:
@@ -93,10 +109,15 @@ def read_trace(path: str | Path) -> Trace:
         records = StreamReader(f, validate_crcs=True, record_size_limit=size).records
         try:
             next(records)
-        except (McapError, EOFError, ValueError) as exc:
-            raise ValueError(f"{path} is not an MCAP trace: {_why(exc)}") from None
         except StopIteration:
             raise ValueError(f"{path} is not an MCAP trace: it holds no header record") from None
+        except Exception as exc:  # noqa: BLE001 - the parser fails on a cut header in struct's way too
+            f.seek(0)
+            head = f.read(len(MCAP0_MAGIC))
+            if head and MCAP0_MAGIC.startswith(head):
+                raise ValueError(f"{path}: not a complete MCAP trace (its header is cut or damaged: "
+                                 f"{_why(exc)})") from None
+            raise ValueError(f"{path} is not an MCAP trace: {_why(exc)}") from None
         try:
             for record in records:
                 if isinstance(record, Channel):
@@ -128,7 +149,7 @@ def recording_summary(path: str | Path) -> dict:
         with path.open("rb") as f:
             for record in make_reader(f).iter_metadata():
                 if record.name == RECORDING_METADATA:
-                    return json.loads(record.metadata["summary"])
+                    return _json_object(record.metadata.get("summary"))
         return {}
-    except (McapError, EOFError, ValueError, KeyError):
+    except Exception:  # noqa: BLE001 - no summary section, or a damaged one (the parser fails in many ways)
         return read_trace(path).recording

@@ -8,6 +8,7 @@ message, after a duration, or on SIGTERM/Ctrl-C: in every case the MCAP file is 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import signal
@@ -18,8 +19,9 @@ from pathlib import Path
 
 from srmr_actors.parent_watch import stop_with_parent
 from srmr_actors.transport import keys
+from srmr_actors.transport.auth import ObserverKey
 from srmr_actors.transport.bus import Bus, Inbox, Received
-from srmr_actors.transport.network import session_config
+from srmr_actors.transport.network import nothing_heard, session_config
 from srmr_actors.transport.options import ActorOptions
 
 from .header import unpack
@@ -46,25 +48,33 @@ def _is_world_stop(rec: Received) -> bool:
 async def record(path: str | Path, run: str, endpoint: str, *, listen: str | None = None,
                  config: dict[str, str] | None = None, stop: Callable[[], bool] = lambda: False,
                  on_ready: Callable[[], None] = lambda: None, wait_for_world: float | None = None,
+                 on_subscribed: Callable[[], None] = lambda: None,
                  until_world_stops: bool = False, duration: float | None = None,
-                 network: ActorOptions | None = None, secret: str | None = None) -> dict:
+                 network: ActorOptions | None = None, secret: str | None = None,
+                 observer: ObserverKey | None = None) -> dict:
     """Record run ``run`` (reached by connecting to ``endpoint``) into ``path``; return the summary.
 
     ``listen`` is an endpoint of this session that module processes may connect to instead of the
     world's: a process that bootstraps through the recorder has its session to it before it sends
     anything, so nothing it sends is missed (this is how ``run_actors(trace=...)`` wires a run).
-    ``on_ready`` is called once the subscriber is declared and, with ``wait_for_world`` seconds,
-    once the world's liveliness token has been seen (the session to the world exists).
+    ``on_subscribed`` is called once the subscriber is declared, ``on_ready`` then too or, with
+    ``wait_for_world`` seconds, once the world's liveliness token or a message of the run has been
+    seen (the session to the world exists).
     Ends when ``stop()`` turns true, when the world publishes ``stop`` (if ``until_world_stops``),
     after ``duration`` seconds, or when cancelled; then it drains for a moment and closes the file.
     ``network``: the run's router, certificates (the recorder's role) and Zenoh config file;
-    ``secret``: the run's, for user/password authentication (as an observer).
+    ``secret``: the run's, for user/password authentication (as an observer); ``observer``: only the
+    observer's credential. A recorder that waits for the world and hears nothing of the run (or,
+    with ``observer``, cannot reach it) within ``wait_for_world`` seconds raises TimeoutError in one line.
     """
     if duration is not None and duration <= 0:
         raise ValueError(f"duration {duration}: must be positive (or None for no limit)")
     reason = "cancelled"
-    session = session_config((network or ActorOptions()).replace(run=run, endpoint=endpoint), "recorder",
-                             listen=listen or "", secret=secret)
+    opts = (network or ActorOptions()).replace(run=run, endpoint=endpoint)
+    if wait_for_world is not None:
+        opts = opts.replace(startup_timeout=wait_for_world)
+    session = session_config(opts, "recorder", listen=listen or "", secret=secret, observer=observer)
+    unheard = nothing_heard(run, endpoint, wait_for_world or 0, [keys.alive_world(run), keys.all_keys(run)])
     with TraceWriter(path, config) as writer:
         inbox: Inbox[Received] | None = None
         try:
@@ -72,10 +82,9 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
                 inbox = bus.subscribe(keys.all_keys(run), maxsize=INBOX_SIZE)
                 pump: asyncio.Task | None = None
                 try:
-                    if wait_for_world is not None:
-                        if not await bus.wait_alive(keys.alive_world(run), wait_for_world):
-                            raise TimeoutError(f"recorder: no world service of run {run!r} seen within "
-                                               f"{wait_for_world}s")
+                    on_subscribed()
+                    if wait_for_world is not None and not await _first_word(bus, inbox, run, wait_for_world):
+                        raise TimeoutError(unheard)
                     on_ready()
                     ended = asyncio.Event()
                     pump = asyncio.create_task(_pump(inbox, writer, keys.world_ctl(run) if until_world_stops else "",
@@ -88,9 +97,31 @@ async def record(path: str | Path, run: str, endpoint: str, *, listen: str | Non
                     inbox.close()
                     async for rec in inbox:  # what had arrived already, also when cancelled (no await inside)
                         writer.add(rec.key, rec.payload, rec.recv_ns)
+        except ConnectionError:  # an observer's client session found no world to connect to
+            if observer is None:
+                raise
+            raise TimeoutError(unheard) from None
         finally:
             summary = writer.close(dropped=inbox.overflows if inbox else 0, stop_reason=reason)
     return summary
+
+
+async def _first_word(bus: Bus, inbox: Inbox[Received], run: str, timeout: float) -> bool:
+    """Whether the world's liveliness token or any message of the run arrives within ``timeout`` seconds."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    watch = bus.watch_liveliness(keys.alive_world(run))
+    try:
+        while not len(inbox):
+            left = deadline - loop.time()
+            if left <= 0:
+                return False
+            with contextlib.suppress(TimeoutError):
+                if (await watch.get(min(left, _POLL_S))).alive:
+                    return True
+        return True
+    finally:
+        watch.close()
 
 
 async def _pump(inbox: Inbox[Received], writer: TraceWriter, ctl_key: str, ended: asyncio.Event) -> None:
@@ -103,7 +134,8 @@ async def _pump(inbox: Inbox[Received], writer: TraceWriter, ctl_key: str, ended
 
 async def _watch(inbox: Inbox[Received], writer: TraceWriter, stop: Callable[[], bool], duration: float | None,
                  ended: asyncio.Event) -> str:
-    """Flush now and then; on a stop condition wait until the bus is quiet, then close the inbox."""
+    """Flush now and then; on a stop condition wait until the bus is quiet (not after ``duration``: a
+    run that goes on is never quiet), then close the inbox; what it holds still gets written."""
     loop = asyncio.get_running_loop()
     deadline = None if duration is None else loop.time() + duration
     next_flush = loop.time() + _FLUSH_S
@@ -122,7 +154,7 @@ async def _watch(inbox: Inbox[Received], writer: TraceWriter, stop: Callable[[],
         if deadline is not None and now >= deadline:
             reason = "duration elapsed"
             break
-    seen = -1
+    seen = -1 if reason != "duration elapsed" else writer.messages
     while writer.messages != seen:  # this task only runs while the pump waits: the backlog is written
         seen = writer.messages
         await asyncio.sleep(_DRAIN_S)

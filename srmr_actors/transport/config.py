@@ -17,8 +17,9 @@ from typing import Any
 
 import zenoh
 
-__all__ = ["DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "ephemeral_range", "free_port", "listen_refusal",
-           "on_network_thread", "zenoh_config"]
+__all__ = ["CREDENTIAL_SETTINGS", "DEFAULT_LISTEN", "Tls", "as_tls", "check_endpoints", "ephemeral_range",
+           "free_port", "lay_credentials", "listen_refusal", "on_network_thread", "user_settings",
+           "user_zenoh_config", "warn_replaced_credentials", "zenoh_config"]
 
 log = logging.getLogger("srmr.transport")
 
@@ -73,11 +74,59 @@ def as_tls(endpoint: str) -> str:
     return "tls/" + endpoint.removeprefix("tcp/").removeprefix("tls/")
 
 
-def _user_config(path: str | Path) -> zenoh.Config:
+CREDENTIAL_SETTINGS = ("transport/auth/usrpwd", "access_control")
+"""A user's Zenoh settings that the run's own credentials and access control replace (auth.py, access.py)."""
+
+
+def user_zenoh_config(path: str | Path) -> zenoh.Config:
+    """The user's own Zenoh config file (JSON5) as zenoh reads it; ValueError naming the file and the
+    problem in one line (a launcher calls this before it spawns anything)."""
     try:
         return zenoh.Config.from_file(str(path))
     except (zenoh.ZError, OSError, ValueError) as exc:
-        raise ValueError(f"zenoh config {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+        raise ValueError(f"zenoh config {path}: {_zenoh_problem(str(exc))}") from None
+
+
+def _zenoh_problem(text: str) -> str:
+    """Zenoh's error about a config in one line: its message and where, not zenoh's source location."""
+    text = re.sub(r"\s+at \S+\.rs:\d+\.?$", "", text.strip())
+    found = re.search(r'msg: "(.*?)", location: Some\(Location \{ line: (\d+), column: (\d+)', text)
+    if found:
+        message = found[1].replace('\\"', '"')
+        return f"{message} (line {found[2]}, column {found[3]})"
+    found = re.search(r"-->\s*(\d+):(\d+).*?=\s*(.+)", text, re.DOTALL)
+    if found:
+        return f"{found[3].strip()} (line {found[1]}, column {found[2]})"
+    return " ".join(text.split()) or "zenoh does not accept it"
+
+
+def user_settings(config: zenoh.Config, keys: Sequence[str]) -> dict[str, str]:
+    """Those of ``keys`` that ``config`` sets to other than zenoh's defaults, with their JSON."""
+    defaults = zenoh.Config()
+    return {k: config.get_json(k) for k in keys if config.get_json(k) != defaults.get_json(k)}
+
+
+def lay_credentials(config: zenoh.Config, base: str | Path | None,
+                    apply: Callable[[zenoh.Config], None]) -> None:
+    """``apply`` the run's credentials and access control to ``config``, built over the user's file
+    ``base``, logging one warning that names the user's own such settings they replace."""
+    theirs = user_settings(config, CREDENTIAL_SETTINGS) if base else {}
+    apply(config)
+    replaced = [k for k, v in theirs.items() if config.get_json(k) != v]
+    warn_replaced_credentials(base, replaced)
+
+
+_warned_files: set[str] = set()
+
+
+def warn_replaced_credentials(base: str | Path | None, keys: Sequence[str],
+                              say: Callable[[str], None] = log.warning) -> None:
+    """Say, once per process and file, that the run's credentials replace the user's settings ``keys``
+    of ``base`` (a launcher says it on stderr before its own sessions would say it again)."""
+    if keys and str(base) not in _warned_files:
+        _warned_files.add(str(base))
+        say(f"zenoh config {base} sets {', '.join(keys)}; "
+            "the run's own credentials and access control replace them")
 
 
 def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mode: str = "peer",
@@ -156,7 +205,7 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (), *, mod
         })
     if access is not None:
         ours["access_control"] = dict(access)
-    config = zenoh.Config() if base is None else _user_config(base)
+    config = zenoh.Config() if base is None else user_zenoh_config(base)
     defaults = zenoh.Config() if base is not None else None
     for key, value in ours.items():
         if defaults is not None:

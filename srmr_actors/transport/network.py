@@ -21,12 +21,12 @@ from collections.abc import Sequence
 import zenoh
 
 from .access import tls_access
-from .auth import Security
+from .auth import ObserverKey, Security
 from .certs import Role, RunCerts, load_certs
-from .config import Tls, zenoh_config
+from .config import Tls, lay_credentials, zenoh_config
 from .options import ActorOptions
 
-__all__ = ["role_of", "router_session_config", "session_config"]
+__all__ = ["nothing_heard", "role_of", "router_session_config", "session_config"]
 
 Who = str | Sequence[int]
 """A service role's name (``world``, ``recorder``, ``replay``) or the module ids a process hosts."""
@@ -45,17 +45,27 @@ def _security(opts: ActorOptions, who: Who) -> dict:
 
 
 def session_config(opts: ActorOptions, who: Who, *, listen: str = "", serve: bool | None = None,
-                   secret: str | None = None) -> zenoh.Config:
+                   secret: str | None = None, observer: ObserverKey | None = None) -> zenoh.Config:
     """The Zenoh config of ``who``'s session in the run ``opts`` describes.
 
     ``secret``: the run's secret (a launched run's, or ``--secret-file``): the session
-    authenticates with Zenoh user/password under its role (transport/auth.py).
+    authenticates with Zenoh user/password under its role (transport/auth.py). ``observer``: only
+    the observer's credential (a results directory's observer.key): the session is a client of the
+    world (or the router), trying to reach it for ``opts.startup_timeout`` seconds, and listens nowhere.
 
     ``listen``: the endpoint of this session (the recorder's, for processes to bootstrap through);
     by default the process listens on ``opts.listen``. ``serve``: listen on ``opts.endpoint`` as the
     world does (default: only the world), not connect to it (a replay that others connect to).
     """
     own = [e for e in (listen or opts.listen,) if e]
+    if observer is not None:
+        if own:
+            raise ValueError(f"listen {own[0]}: a session with the observer credential only connects")
+        config = zenoh_config([], [opts.router or opts.endpoint], mode="client",
+                              base=opts.zenoh_config or None, connect_timeout=opts.startup_timeout,
+                              **_security(opts, who))
+        lay_credentials(config, opts.zenoh_config, observer.apply)
+        return config
     if opts.router:
         listen_on, connect, mode = [], [opts.router], "client"
     elif who == "world" if serve is None else serve:
@@ -65,8 +75,15 @@ def session_config(opts: ActorOptions, who: Who, *, listen: str = "", serve: boo
     config = zenoh_config(listen_on, connect, mode=mode, base=opts.zenoh_config or None,
                           connect_timeout=opts.startup_timeout, **_security(opts, who))
     if secret:
-        Security(secret, _user_role(who), opts.run).apply(config, access=not opts.tls)
+        security = Security(secret, _user_role(who), opts.run)
+        lay_credentials(config, opts.zenoh_config, lambda c: security.apply(c, access=not opts.tls))
     return config
+
+
+def nothing_heard(run: str, endpoint: str, seconds: float, looked_for: Sequence[str]) -> str:
+    """The one line of a watcher (recorder, view) that heard nothing of its run."""
+    return (f"heard nothing of run {run} at {endpoint} within {seconds:g} s (looked for "
+            f"{', '.join(looked_for)}); is the run still going, and are this its endpoint and credential?")
 
 
 def _user_role(who: Who) -> str:

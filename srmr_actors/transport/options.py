@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, replace
 
-from ..config import RunConfig
+from ..config import MAX_EPISODES, ROUND_DEADLINE_S, RunConfig, check_procs, check_types
 from .config import check_endpoints
 from .keys import check_run
 from .messages import WireBounds
@@ -15,6 +14,8 @@ from .shim import parse_delay
 __all__ = ["ActorOptions", "ON_DEATH"]
 
 ON_DEATH = ("continue", "stop")
+MAX_SECONDS = 86_400
+"""Longest deadline, timeout, tick or shim delay: a day."""
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ class ActorOptions:
     """Module processes (module actors are spread over them as asyncio tasks)."""
     turn_deadline: float = 2.0
     """Seconds the world waits for an action before the turn becomes a NOP."""
-    round_deadline: float = 2.0
+    round_deadline: float = ROUND_DEADLINE_S
     """Seconds a module waits for its neighbours' round values before using the latest it has."""
     barrier_deadline: float = 30.0
     """Seconds the world waits for every module's end-of-episode report."""
@@ -67,33 +68,33 @@ class ActorOptions:
     an episode (srmr agree sets the largest initial value)."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "peers", tuple(self.peers))  # JSON gives a list
+        check_types(self)
         check_run(self.run)
         for name in ("endpoint", "listen", "router"):
             if getattr(self, name):
                 check_endpoints(name, [getattr(self, name)], tls=bool(self.tls))
-        object.__setattr__(self, "peers", tuple(self.peers))  # JSON gives a list
         check_endpoints("peers", self.peers, tls=bool(self.tls))
         if self.router and self.peers:
             raise ValueError("peers: with a router every process connects to it only")
         if self.router and self.listen:
             raise ValueError(f"listen {self.listen}: with a router every process connects to it and listens "
                              "nowhere; drop --listen or --router")
-        parse_delay(self.delay)
+        if max(parse_delay(self.delay).code[1:]) > MAX_SECONDS:
+            raise ValueError(f"delay {self.delay!r}: at most {MAX_SECONDS:,} s")
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"loss {self.loss}: a probability in [0, 1)")
-        if self.procs < 1:
-            raise ValueError(f"procs {self.procs}: need at least 1 module process")
-        if isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, int) \
-                or self.checkpoint_every < 1:
-            raise ValueError(f"checkpoint-every {self.checkpoint_every}: need a whole number of episodes >= 1")
+        check_procs(self.procs, "module processes")
+        if not 1 <= self.checkpoint_every <= MAX_EPISODES:
+            raise ValueError(f"checkpoint-every {self.checkpoint_every}: need 1 to {MAX_EPISODES:,} episodes")
         if self.on_death not in ON_DEATH:
             raise ValueError(f"on-death {self.on_death!r}: use continue or stop")
-        if not (math.isfinite(self.value_bound) and self.value_bound >= 0):
+        if self.value_bound < 0:
             raise ValueError(f"value bound {self.value_bound}: need a finite number >= 0")
         for name in ("turn_deadline", "round_deadline", "barrier_deadline", "startup_timeout", "free_tick"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name.replace('_', '-')} {value}: must be a positive, finite number")
+            if not 0 < getattr(self, name) <= MAX_SECONDS:
+                raise ValueError(f"{name.replace('_', '-')} {getattr(self, name)}: need seconds above 0, "
+                                 f"at most {MAX_SECONDS:,}")
 
     def fresh(self) -> "ActorOptions":
         """These options under a fresh run id, on a free loopback port (docs/DESIGN.md §5)."""

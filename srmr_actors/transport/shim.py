@@ -9,86 +9,16 @@ SeedSequence and the link alone, so a link's fate does not depend on traffic els
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass
-
 import numpy as np
+
+from ..config import Delay, ExpDelay, FixedDelay, UniformDelay, parse_delay
 
 __all__ = ["Delay", "ExpDelay", "FixedDelay", "Link", "Shim", "UniformDelay", "parse_delay"]
 
 Link = tuple[int, int]
 """(src, dst) endpoints of a message, each WORLD (-1) or a module id."""
 
-_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
-_DURATION = re.compile(r"(\d+(?:\.\d*)?|\.\d+)(s|ms|us)")
 _LINK_TAG = 0x4C494E4B  # "LINK": keeps link seeds apart from SeedSequence.spawn() children
-_SPEC_HELP = "use 0, a duration like 2ms, 500us or 1.5s, uniform:LOW:HIGH or exp:MEAN"
-
-
-@dataclass(frozen=True)
-class FixedDelay:
-    """The same delay for every message."""
-
-    seconds: float
-
-    def sample(self, rng: np.random.Generator) -> float:
-        """Return the fixed delay; draws nothing."""
-        return self.seconds
-
-
-@dataclass(frozen=True)
-class UniformDelay:
-    """A delay drawn uniformly from [low, high]."""
-
-    low: float
-    high: float
-
-    def sample(self, rng: np.random.Generator) -> float:
-        """Draw one delay, in seconds."""
-        return float(rng.uniform(self.low, self.high))
-
-
-@dataclass(frozen=True)
-class ExpDelay:
-    """An exponentially distributed delay with the given mean (memoryless: heavy reordering)."""
-
-    mean: float
-
-    def sample(self, rng: np.random.Generator) -> float:
-        """Draw one delay, in seconds."""
-        return float(rng.exponential(self.mean))
-
-
-Delay = FixedDelay | UniformDelay | ExpDelay
-
-
-def _duration(text: str, spec: str) -> float:
-    match = _DURATION.fullmatch(text)
-    if match is None:
-        raise ValueError(f"delay {spec!r}: {text!r} is not a duration; {_SPEC_HELP}")
-    return float(match.group(1)) * _UNITS[match.group(2)]
-
-
-def parse_delay(spec: str) -> Delay:
-    """Parse a ``--delay`` flag: ``0``, ``2ms``, ``500us``, ``1.5s``, ``uniform:1ms:5ms``, ``exp:2ms``."""
-    if not isinstance(spec, str):
-        raise TypeError(f"delay spec {spec!r} must be a str; {_SPEC_HELP}")
-    parts = spec.strip().split(":")
-    if parts == ["0"]:
-        return FixedDelay(0.0)
-    if len(parts) == 1:
-        return FixedDelay(_duration(parts[0], spec))
-    if parts[0] == "uniform" and len(parts) == 3:
-        low, high = _duration(parts[1], spec), _duration(parts[2], spec)
-        if low > high:
-            raise ValueError(f"delay {spec!r}: LOW must not exceed HIGH")
-        return UniformDelay(low, high)
-    if parts[0] == "exp" and len(parts) == 2:
-        mean = _duration(parts[1], spec)
-        if mean <= 0:
-            raise ValueError(f"delay {spec!r}: the mean of exp must be positive")
-        return ExpDelay(mean)
-    raise ValueError(f"delay {spec!r} is invalid; {_SPEC_HELP}")
 
 
 class Shim:

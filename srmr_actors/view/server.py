@@ -3,7 +3,9 @@
 Live: one Zenoh session connects to the run's world endpoint and subscribes to the world's frames
 (``@view/frame``, which the world publishes only while this subscriber exists), its control
 messages (episode ends with the global reward) and the modules' agreement messages; the page gets
-the state over server-sent events, at most ``_PUSH_HZ`` times a second. Trace: the trace is read
+the state over server-sent events, at most ``_PUSH_HZ`` times a second. A view that hears nothing
+of the run within its startup timeout ends with one line; once the run ends (the world's ``stop``,
+or its liveliness token gone) the page says so and keeps what it showed. Trace: the trace is read
 once; the page asks for one episode's frames (rebuilt from the recorded actions) and disagreement.
 
 The server binds loopback only and answers only requests addressed to a loopback host name (a web
@@ -24,8 +26,9 @@ import zenoh
 from aiohttp import web
 
 from srmr_actors.transport import keys
+from srmr_actors.transport.auth import ObserverKey
 from srmr_actors.transport.bus import Bus
-from srmr_actors.transport.network import session_config
+from srmr_actors.transport.network import nothing_heard, session_config
 from srmr_actors.transport.options import ActorOptions
 from world.render import PALETTE
 
@@ -47,11 +50,17 @@ class LiveSource:
     network: ActorOptions | None = None
     """The run's router, certificates (the view shows the recorder's) and Zenoh config file."""
     secret: str | None = field(default=None, repr=False)
-    """The run's secret (``srmr run --view`` hands it over): the view joins as an observer."""
+    """The run's secret (``srmr run --view`` hands it over, or ``--secret-file``): the view joins as an
+    observer."""
+    observer: ObserverKey | None = field(default=None, repr=False)
+    """Only the observer's credential (the results directory's observer.key)."""
+
+    def options(self) -> ActorOptions:
+        """The run's options as the view joins it; ``startup_timeout`` bounds the wait for a first word."""
+        return (self.network or ActorOptions()).replace(run=self.run, endpoint=self.endpoint)
 
     def session(self) -> zenoh.Config:
-        return session_config((self.network or ActorOptions()).replace(run=self.run, endpoint=self.endpoint),
-                              "recorder", secret=self.secret)
+        return session_config(self.options(), "recorder", secret=self.secret, observer=self.observer)
 
 
 @dataclass(frozen=True)
@@ -80,21 +89,52 @@ async def find_run(endpoint: str, timeout: float, network: ActorOptions | None =
             watch.close()
 
 
-async def _follow(source: LiveSource, state: ViewState) -> None:
-    """Feed ``state`` from the run until cancelled."""
-    run = source.run
+async def _follow(source: LiveSource, state: ViewState, on_end: Callable[[str], None]) -> None:
+    """Feed ``state`` from the run until cancelled, and call ``on_end`` once with the reason when the
+    run ends; TimeoutError (one line) if nothing of the run is heard within the startup timeout."""
+    run, timeout = source.run, source.options().startup_timeout
+    subscribed = (keys.view_frames(run), keys.world_ctl(run), keys.module_wildcard(run, "agree"))
+    unheard = nothing_heard(run, source.endpoint, timeout, [keys.alive_world(run), *subscribed])
+    heard = asyncio.Event()
+
+    def take(apply: Callable[[Any], None], what: Any) -> None:
+        was_over = state.over
+        apply(what)
+        heard.set()
+        if state.over and not was_over:
+            on_end(state.over)
 
     async def pump(inbox, apply: Callable[[bytes], None]) -> None:
         async for rec in inbox:
-            apply(rec.payload)
+            take(apply, rec.payload)
+
+    async def presence(watch) -> None:
+        async for seen in watch:
+            if seen.alive:
+                heard.set()
+            elif heard.is_set():
+                take(state.end, "its world service is gone")
 
     try:
         async with Bus(source.session()) as bus:
-            feeds = [(bus.subscribe(keys.view_frames(run), maxsize=256), state.frame),
-                     (bus.subscribe(keys.world_ctl(run)), state.control),
-                     (bus.subscribe(keys.module_wildcard(run, "agree")), state.agreement)]
-            await asyncio.gather(*(pump(inbox, apply) for inbox, apply in feeds))
+            inboxes = [bus.subscribe(subscribed[0], maxsize=256), bus.subscribe(subscribed[1]),
+                       bus.subscribe(subscribed[2])]
+            tasks = [asyncio.create_task(pump(inbox, apply))
+                     for inbox, apply in zip(inboxes, (state.frame, state.control, state.agreement))]
+            tasks.append(asyncio.create_task(presence(bus.watch_liveliness(keys.alive_world(run)))))
+            try:
+                try:
+                    await asyncio.wait_for(heard.wait(), timeout)
+                except TimeoutError:
+                    raise TimeoutError(unheard) from None
+                await asyncio.gather(*tasks)
+            finally:
+                for task in tasks:
+                    task.cancel()
+                await asyncio.gather(*tasks, return_exceptions=True)
     except ConnectionError as exc:
+        if source.observer is not None:  # a client session: no world to connect to
+            raise TimeoutError(unheard) from None
         raise RuntimeError(f"live view of run {run}: {exc}") from None
 
 
@@ -176,13 +216,15 @@ def _app(source: LiveSource | TraceSource, state: ViewState | None) -> web.Appli
         response = web.StreamResponse(headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache"})
         await response.prepare(request)
         sent_version, sent_rewards = -1, 0
-        while True:
-            if state.version != sent_version:
-                sent_version = state.version
-                snap = state.snapshot(sent_rewards)
-                sent_rewards = len(state.rewards)
-                await response.write(f"data: {json.dumps(snap)}\n\n".encode())
-            await asyncio.sleep(1.0 / _PUSH_HZ)
+        with contextlib.suppress(ConnectionResetError):  # the tab was closed: nothing to report
+            while True:
+                if state.version != sent_version:
+                    sent_version = state.version
+                    snap = state.snapshot(sent_rewards)
+                    sent_rewards = len(state.rewards)
+                    await response.write(f"data: {json.dumps(snap)}\n\n".encode())
+                await asyncio.sleep(1.0 / _PUSH_HZ)
+        return response
 
     app.router.add_get("/api/state", state_now)
     app.router.add_get("/api/events", events)
@@ -190,9 +232,10 @@ def _app(source: LiveSource | TraceSource, state: ViewState | None) -> web.Appli
 
 
 async def serve(source: LiveSource | TraceSource, *, port: int = 0,
-                on_ready: Callable[[str], None] = lambda url: None, stop: asyncio.Event | None = None) -> None:
+                on_ready: Callable[[str], None] = lambda url: None, stop: asyncio.Event | None = None,
+                on_end: Callable[[str], None] = lambda reason: None) -> None:
     """Serve the page on http://127.0.0.1:PORT/ (``port`` 0: a free one) until ``stop`` or cancellation;
-    ``on_ready`` gets the address once it listens."""
+    ``on_ready`` gets the address once it listens, ``on_end`` why a live run ended (the page stays)."""
     state = ViewState(source.run) if isinstance(source, LiveSource) else None
     app = _app(source, state)
     runner = web.AppRunner(app, handle_signals=False, access_log=None, shutdown_timeout=1.0)
@@ -203,7 +246,7 @@ async def serve(source: LiveSource | TraceSource, *, port: int = 0,
         await site.start()
         host, bound = runner.addresses[0][:2]
         if state is not None:
-            follower = asyncio.create_task(_follow(source, state))
+            follower = asyncio.create_task(_follow(source, state, on_end))
         on_ready(f"http://{host}:{bound}/")
         waits = [asyncio.create_task((stop or asyncio.Event()).wait())]
         if follower is not None:

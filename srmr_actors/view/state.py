@@ -45,6 +45,8 @@ class ViewState:
         self.rewards: list[tuple[int, float]] = []
         """(episode, global reward) of every episode that ended while this viewer listened."""
         self.frames = 0
+        self.over = ""
+        """Why the run ended, once it has (the world's stop, or its service gone); what was shown stays."""
         self.rejected = 0
         """Messages that failed the receiver's checks (foreign or broken), ignored."""
         self.version = 0
@@ -70,7 +72,8 @@ class ViewState:
         self.pos = m.body["pos"].reshape(-1, 2).tolist()
         self.terrain = m.body["terrain"].reshape(-1, 2).tolist()
         self.frames += 1
-        self.status = "running"
+        if not self.over:
+            self.status = "running"
         self.version += 1
 
     def control(self, payload: bytes) -> None:
@@ -83,8 +86,15 @@ class ViewState:
             if not self.rewards or m.ep + 1 > self.rewards[-1][0]:
                 self.rewards.append((m.ep + 1, m.body["reward"]))
         elif m.body["cmd"] == "stop":
-            self.status = f"stopped: {m.body.get('reason', '')}"
+            self.end(f"the world stopped it: {m.body.get('reason') or 'no reason given'}")
         self.version += 1
+
+    def end(self, reason: str) -> None:
+        """The run is over (the first reason stays); the last frame, rewards and agreement stay shown."""
+        if not self.over:
+            self.over = reason
+            self.status = f"the run has ended ({reason}); the last state stays shown"
+            self.version += 1
 
     def agreement(self, payload: bytes) -> None:
         m = self._decode(payload, AGREE)
@@ -106,7 +116,8 @@ class ViewState:
             ep = seen[-2] if len(seen) > 1 else seen[-1]
             rounds, spread = disagreement(self._agree[ep])
             agree = {"episode": ep + 1, "rounds": rounds, "disagreement": spread}
-        return {"mode": "live", "run": self.run, "status": self.status, "episode": self.episode, "t": self.t,
+        return {"mode": "live", "run": self.run, "status": self.status, "ended": bool(self.over),
+                "episode": self.episode, "t": self.t,
                 "n_modules": len(self.pos), "pos": self.pos, "terrain": self.terrain, "frames": self.frames,
                 "rewards_from": rewards_from, "rewards": [list(r) for r in self.rewards[rewards_from:]],
                 "agreement": agree}

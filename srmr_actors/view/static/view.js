@@ -88,6 +88,7 @@
       var s = JSON.parse(msg.data);
       $("source").textContent = "(live, run " + s.run + ")";
       $("status").textContent = s.status + "; " + s.frames + " frames received";
+      $("status").classList.toggle("ended", s.ended);
       if (s.episode) {
         $("episode").textContent = String(s.episode);
         $("t").textContent = String(s.t);

@@ -1,0 +1,127 @@
+"""``async-study``: what delay, loss and staleness cost learning with agreement, ten seeds a condition.
+
+5x3 (pre-screened) learning in process with asynchronous agreement in virtual time (``srmr learn
+--mode async``: K = 10 rounds, each module on its own clock, per-link delays and losses, 1 ms of
+compute per round). agree-all with theta mixing (M = 1, metropolis): delay none, exp 1, 5 and
+20 ms mean × loss 0, 10 and 30 % at staleness 2, and staleness 0, 1 and 8 at exp 5 ms; agree-reward
+(its default theta mixing): delay none and exp 5 ms × loss 0 and 30 %. Each learner's control is
+the same learner with synchronous agreement on the same seeds. For every condition: its reward over
+the last 1,000 episodes, the paired difference from its control by seed with the 95 % t-interval,
+and the stuck test runs (at the training horizon, and at T = 500 once ``--retest 500`` has run).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..config import RunConfig, parse_delay
+from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
+from .figures import LinePanel, lines_png
+from .intervals import paired, t_quantile
+from .summaries import stuck_stats
+
+__all__ = ["EXPERIMENT"]
+
+DELAYS = (("none", "0"), ("exp1ms", "exp:1ms"), ("exp5ms", "exp:5ms"), ("exp20ms", "exp:20ms"))
+LOSSES = (0.0, 0.1, 0.3)
+STALENESS = (0, 1, 8)
+CONTROLS = {"agree-all": "sync-agree-all", "agree-reward": "sync-agree-reward"}
+"""Each learner's synchronous control condition."""
+
+
+def _key(learner: str, delay: str, loss: float, staleness: int) -> str:
+    return f"{learner.removeprefix('agree-')}-{delay}-loss{round(loss * 100)}-s{staleness}"
+
+
+def _label(learner: str, spec: str, loss: float, staleness: int) -> str:
+    return f"{learner}, delay {spec if spec != '0' else 'none'}, loss {loss:.0%}, staleness {staleness}"
+
+
+def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
+    cfg = base.replace(shape="5x3", prescreen=True, support="off", rounds=10, agreement="metropolis")
+    sync = {"agree-all": cfg.replace(learner="agree-all", theta_rounds=1), "agree-reward": cfg.replace(learner="agree-reward")}
+    conds = [Condition(CONTROLS[name], f"{name}, synchronous (control)", c, tags={"learner": name, "control": "1"})
+             for name, c in sync.items()]
+    grid = [("agree-all", d, loss, 2) for d in DELAYS for loss in LOSSES]
+    grid += [("agree-all", DELAYS[2], 0.0, s) for s in STALENESS]
+    grid += [("agree-reward", d, loss, 2) for d in (DELAYS[0], DELAYS[2]) for loss in (0.0, 0.3)]
+    for learner, (name, spec), loss, stale in grid:
+        c = sync[learner].replace(mode="async", agree_delay=spec, agree_loss=loss, staleness=stale)
+        conds.append(Condition(_key(learner, name, loss, stale), _label(learner, spec, loss, stale), c,
+                               tags={"learner": learner, "delay": spec, "loss": str(loss), "staleness": str(stale)}))
+    return conds
+
+
+def _mean_delay_ms(spec: str) -> float:
+    d = parse_delay(spec)
+    return 1000 * {0: d.code[1], 1: (d.code[1] + d.code[2]) / 2, 2: d.code[1]}[d.code[0]]
+
+
+def _stuck_at(recs, steps: int) -> list[int]:
+    return [r.n_stuck if steps == r.config["steps"] else r.horizons[steps].n_stuck for r in recs
+            if steps == r.config["steps"] or steps in r.horizons]
+
+
+def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: int) -> Report:
+    runs = scale.test_runs
+    final = {c.key: {r.seed: r.last_1000_mean for r in records[c.key]} for c in conds}
+    rows, summary = [], {"conditions": {}}
+    for c in conds:
+        recs = records[c.key]
+        control = CONTROLS[c.tags["learner"]]
+        diff = paired(final[c.key], final[control]) if c.key != control else None
+        ratio = diff.ratio if diff and diff.n > 1 else None
+        stuck500 = _stuck_at(recs, 500)
+        rows.append((c.label, str(len(recs)), fmt_mean_se([r.last_1000_mean for r in recs], 2, planned),
+                     diff.words() if diff else "(the control)",
+                     f"{ratio[0]:.1%} ({ratio[1]:.1%} to {ratio[2]:.1%})" if ratio else "—",
+                     fmt_mean_se([r.n_stuck for r in recs], 1), fmt_mean_se(stuck500, 1) if stuck500 else "—"))
+        summary["conditions"][c.key] = {**stuck_stats(recs), "stuck_T500": stuck500, "tags": dict(c.tags),
+                                        **({"minus_control": diff.__dict__} if diff else {})}
+    table = Table("async-study", "What delay, loss and staleness cost: asynchronous agreement in virtual time "
+                  "against synchronous agreement, 5x3 pre-screened",
+                  ("condition", "n", "reward, last 1,000 episodes", "minus its control, paired by seed (95 % t)",
+                   "ratio to control (95 %)", f"stuck / {runs} at T = {scale.steps}", f"stuck / {runs} at T = 500"),
+                  tuple(rows), note="Mean ± s.e. over the finished trials; the difference is the mean over seeds of "
+                  "(condition − control) with its Student-t 95 % interval; 'indistinguishable' when the interval "
+                  "holds 0. The ratio's interval divides the difference's by the control's mean.")
+    return Report((table,), _figure(conds, final, scale), summary)
+
+
+def _figure(conds: Sequence[Condition], final: dict, scale: Scale) -> tuple[Figure, ...]:
+    """Final reward against mean delay, one line per loss, 95 % interval bands; the control as a band."""
+    lines = {}
+    for loss in LOSSES:
+        pts = [(c, _mean_delay_ms(c.tags["delay"])) for c in conds if c.tags.get("learner") == "agree-all"
+               and c.tags.get("loss") == str(loss) and c.tags.get("staleness") == "2" and final[c.key]]
+        if pts:
+            lines[f"loss {loss:.0%}"] = _series([final[c.key] for c, _ in pts], [x for _, x in pts])
+    control = final[CONTROLS["agree-all"]]
+    if not lines:
+        return ()
+    xs = sorted({x for s in lines.values() for x in s[0]})
+    if control:
+        m, h = _mean_half(list(control.values()))
+        lines["synchronous control"] = (xs, [m] * len(xs), [h] * len(xs))
+    png = lines_png([LinePanel("agree-all with theta mixing, staleness 2", "reward, last 1,000 episodes", lines,
+                               xlabel="mean delay of an agreement message (ms, virtual time)", bands=True)],
+                    title=f"async-study: {scale.episodes:,} episodes per trial, mean and 95 % interval over seeds")
+    return (Figure("async-study", "Final reward against mean delay, one line per loss (staleness 2), with 95 % "
+                   "t-interval bands over seeds; the synchronous control as a band", png),)
+
+
+def _mean_half(values: list[float]) -> tuple[float, float]:
+    x = np.asarray(values, dtype=np.float64)
+    half = t_quantile(x.size - 1) * float(x.std(ddof=1)) / np.sqrt(x.size) if x.size > 1 else 0.0
+    return float(x.mean()), half
+
+
+def _series(per_seed: list[dict], xs: list[float]):
+    ms, hs = zip(*(_mean_half(list(v.values())) for v in per_seed))
+    return list(xs), list(ms), list(hs)
+
+
+EXPERIMENT = Experiment("async-study", "The asynchrony study: delay, loss and staleness in virtual time, ten seeds",
+                        __doc__.split("\n\n", 1)[1].strip(), conditions, report)

@@ -1,0 +1,46 @@
+"""Asynchronous agreement in virtual time (srmr learn --mode async): what its delays, losses and
+compute times change, and what they must not (docs/DESIGN.md §4)."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from srmr_actors.config import RunConfig
+from srmr_actors.engine.blocks import train
+
+ASYNC = RunConfig(shape="4x3", episodes=40, steps=20, learner="agree-all", rounds=5, theta_rounds=1, seed=5,
+                  alpha=0.05, mode="async", agree_delay="exp:1ms", agree_loss=0.1)
+
+
+def test_a_seed_gives_one_run_and_the_delay_scale_matters_once_rounds_take_time():
+    theta = train(ASYNC).theta
+    np.testing.assert_array_equal(train(ASYNC).theta, theta)
+    assert not np.array_equal(train(ASYNC.replace(agree_delay="exp:20ms")).theta, theta)
+    assert not np.array_equal(train(ASYNC.replace(seed=6)).theta, train(ASYNC.replace(seed=6, agree_loss=0.3)).theta)
+
+
+def test_without_compute_time_only_the_ratios_of_delays_order_the_events():
+    """Scaling every delay keeps the order of events when rounds take no time: the same theta."""
+    free = ASYNC.replace(round_time="0")
+    np.testing.assert_array_equal(train(free).theta, train(free.replace(agree_delay="exp:20ms")).theta)
+
+
+def test_a_huge_staleness_never_waits_and_learns_otherwise_than_no_staleness():
+    loose, strict = train(ASYNC.replace(staleness=100)).theta, train(ASYNC.replace(staleness=0)).theta
+    assert not np.array_equal(loose, strict)
+    assert np.isfinite(loose).all() and np.isfinite(strict).all()
+
+
+@pytest.mark.parametrize("flags, says", [
+    (["--delay", "2ms"], "async mode"),
+    (["--mode", "async", "--delay", "soon"], "not a duration"),
+    (["--mode", "async", "--round-time", "exp:0ms"], "mean of exp must be positive"),
+])
+def test_learn_refuses_virtual_time_it_cannot_use_in_one_line(tmp_path, flags, says):
+    p = subprocess.run([sys.executable, "-m", "tools.cli", "learn", "--episodes", "5", "--out", str(tmp_path / "o"),
+                        *flags], capture_output=True, text=True, timeout=120)
+    assert p.returncode != 0 and says in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    assert not (tmp_path / "o").exists()
