@@ -17,7 +17,8 @@ import pytest
 pytest.importorskip("pettingzoo")
 
 from pettingzoo import AECEnv
-from pettingzoo.test import api_test, seed_test
+from pettingzoo.test import api_test, render_test, seed_test
+from pettingzoo.utils.conversions import parallel_to_aec
 
 import world
 from world.actions import DX, DY, N_ACTIONS
@@ -333,6 +334,22 @@ def test_render_ansi() -> None:
         assert quiet.render() is None
 
 
+def test_human_mode_prints_the_ansi_drawing(capsys) -> None:
+    env = LatticeAECEnv("3x2", render_mode="human", seed=0)
+    env.reset()
+    assert env.render() is None
+    assert capsys.readouterr().out.strip() == ascii_art(env.positions, env._lattice.terrain).strip()
+
+
+def _parallel_as_aec(render_mode: str | None = None) -> AECEnv:
+    return parallel_to_aec(world.parallel_env(render_mode=render_mode))  # render_test steps an AEC env
+
+
+@pytest.mark.parametrize("make", [world.aec_env, _parallel_as_aec], ids=["aec", "parallel"])
+def test_pettingzoo_render_test_passes(make) -> None:
+    render_test(make)  # every mode in metadata, "human" included
+
+
 @pytest.mark.parametrize(
     "kwargs, error",
     [
@@ -340,7 +357,7 @@ def test_render_ansi() -> None:
         ({"steps": 2.5}, ValueError),
         ({"support": "2hop"}, ValueError),
         ({"support_rule": "loose"}, ValueError),
-        ({"render_mode": "human"}, ValueError),
+        ({"render_mode": "window"}, ValueError),
         ({"shape": "5by3"}, ValueError),
         ({"shape": 15}, TypeError),
     ],

@@ -9,7 +9,8 @@ from tools.bench_actors import CASES, bench_actors
 from tools.cli import main
 
 FIELDS = {"case", "episode_ms", "skeleton_ms", "ratio_skeleton", "critical_path_ms", "ratio", "round_ms",
-          "skeleton_round_ms", "round_ratio_skeleton", "round_per_rtt", "msgs_per_s", "episodes_per_s"}
+          "skeleton_round_ms", "round_ratio_skeleton", "round_per_rtt", "msgs_per_s", "episodes_per_s",
+          "decision_us"}
 
 
 def test_json_has_every_field_of_every_case(tmp_path, capsys):

@@ -196,10 +196,8 @@ def _interrupted_learn(out: Path) -> None:
     from tools.results import write_config
 
     cfg = RunConfig(shape="3x2", episodes=30, steps=6, learner="agree-all", rounds=2, seed=0)
-    states = []
-    train(cfg, on_checkpoint=states.append, checkpoint_every=10)
     out.mkdir(parents=True)
-    save_state(out / CHECKPOINT, next(s for s in states if s.done == 20))
+    train(cfg, on_checkpoint=lambda st: st.done == 20 and save_state(out / CHECKPOINT, st), checkpoint_every=10)
     write_config(out, cfg, seed=cfg.seed, engine="in-process")
 
 

@@ -447,7 +447,7 @@ def test_async_agreement_at_tiny_scale_learns_over_zenoh_under_each_shim_beside_
         assert (cfg.activation, cfg.mode, cfg.agreement, cfg.theta_rounds) == ("snapshot", "async", "push-sum", 1)
         rows = _rows(tmp_path / key / "trial-000-run" / "metrics.csv")
         assert len(rows) == SCALES["tiny"].episodes
-        agree_sent[key] = int(rows[-1]["agree_messages"])
+        agree_sent[key] = sum(int(r["agree_messages"]) for r in rows)  # per episode
     every = SCALES["tiny"].episodes * 15 * (10 + 1)  # K = 10 rounds and one theta round, 15 modules
     assert agree_sent["zenoh"] == every
     assert 0.97 * every < agree_sent["zenoh-delay"] < every  # some were still in their delay at a report

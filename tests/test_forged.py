@@ -40,8 +40,9 @@ def _attack(tmp_path: Path, attack: str, *, secure: bool, seconds: float = 150, 
     ("future-obs", "module_rejects", "episode", 1),
     ("huge-reward", "module_rejects", "range", 1),
     ("replay-ready", "rejects", "replay", 1),
-    # both module processes hear every agreement value: each refuses the copy, module 0's own too
-    ("replay-agree", "module_rejects", "replay", 2),
+    # module 0's own process refuses the copy; the other decodes (and refuses) it only in an episode
+    # where one of its modules is module 0's neighbour: a process decodes only the values it mixes
+    ("replay-agree", "module_rejects", "replay", 1),
 ], ids=["obs-ep-2**62", "reward-1e300", "replayed-seq-0-ready", "replayed-agreement-value"])
 def test_a_forged_message_is_refused_counted_and_changes_nothing(tmp_path, attack, where, kind, least):
     """In a run without authentication (so the forger can reach it), the receivers' own checks."""

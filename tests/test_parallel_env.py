@@ -80,5 +80,5 @@ def test_both_envs_render_ansi_and_rgb_array(make):
 
 
 def test_an_unknown_render_mode_is_refused():
-    with pytest.raises(ValueError, match="render_mode 'human'"):
-        world.parallel_env(render_mode="human")
+    with pytest.raises(ValueError, match="render_mode 'window'"):
+        world.parallel_env(render_mode="window")

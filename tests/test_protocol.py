@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from srmr_actors.actors.module_actor import OwnValues
+from srmr_actors.actors.module_actor import HeldValues, OwnValues
+from srmr_actors.actors.world_service import module_ranges
 from srmr_actors.config import RunConfig
 from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play, theta_to_body, vector_to_body
 from srmr_actors.streams import world_rng
@@ -154,3 +155,25 @@ def test_own_values_file_what_this_process_sent_once_and_forget_what_the_shim_dr
     own.keep(payload, 7, 3, 4, 11, body)
     own.prune(9)
     assert own.take(payload) is None
+
+
+def test_held_values_wait_undecoded_for_a_neighbour_and_expire_with_their_episode():
+    held = HeldValues()
+    held.hold(3, 5, "a")
+    held.hold(9, 5, "b")
+    held.hold(3, 6, "c")
+    assert held.release({4}) == [] and len(held) == 3
+    assert held.release({3}) == [(3, 5, "a"), (3, 6, "c")]  # arrival order, with the floor each was heard at
+    assert held.release({3}) == [] and len(held) == 1
+    held.hold(9, 6, "d")
+    assert len(held) == 2  # heard at floor 5: episode 6 at most, still current at floor 6
+    held.hold(9, 7, "e")
+    assert held.release({9}) == [(9, 6, "d"), (9, 7, "e")]  # "b" (floor 5) was dropped at floor 7
+
+
+def test_module_ranges_name_many_modules_in_a_short_line():
+    assert module_ranges([5]) == "module 5"
+    assert module_ranges([1, 3]) == "modules 1, 3 (2 modules)"
+    late = list(range(40, 100)) + list(range(3, 18))
+    assert module_ranges(late) == "modules 3-17, 40-99 (75 modules)"
+    assert module_ranges(range(0, 2000, 2)) == "modules 0, 2, 4, 6, 8, 10, 12, 14, ... (1000 modules)"

@@ -141,8 +141,10 @@ def test_integral_floats_and_empty_inputs_accepted() -> None:
 def test_png_size_for_bounds_and_cell_px() -> None:
     img = decode(png_bytes(BLOCK_3X2, TERRAIN, bounds=(-2, 5, -1, 3), cell_px=10))
     assert img.size == (8 * 10, 5 * 10)
-    # default view: x -1..4 (modules, terrain, one free column each side), y -1..2 (ground, one free row)
-    assert decode(png_bytes(BLOCK_3X2, TERRAIN)).size == (6 * 24, 4 * 24)
+    # default view: x -1..4 (modules, terrain, one free column each side), y -1..2 (ground, one free row);
+    # default cells: as large as makes a figure 480 px wide (80 px for 6 cells), 24 px at least
+    assert decode(png_bytes(BLOCK_3X2, TERRAIN)).size == (6 * 80, 4 * 80)
+    assert decode(png_bytes(BLOCK_3X2, TERRAIN, bounds=(-40, 40, -1, 2))).size == (81 * 24, 4 * 24)
 
 
 def test_png_pixels_show_modules_terrain_ground() -> None:
@@ -232,8 +234,9 @@ def test_gif_has_one_frame_per_state_of_equal_size() -> None:
     assert gif.format == "GIF"
     assert n_frames(gif) == len(frames)  # the two identical states were not merged
     sizes = {f.size for f in ImageSequence.Iterator(gif)}
-    # one view for all frames: x -3..7 (terrain at -2, block reaches x = 6), y -1..3 (climber at y = 2)
-    assert sizes == {(11 * 16, 5 * 16)}
+    # one view for all frames: x -3..7 (terrain at -2, block reaches x = 6), y -1..3 (climber at y = 2),
+    # of cells large enough for a 480 px wide figure: 44 px
+    assert sizes == {(11 * 44, 5 * 44)}
     assert gif.info["loop"] == 0
     assert gif.info["duration"] == 100
 

@@ -105,6 +105,9 @@ def test_run_killed_whole_and_resumed_ends_with_the_uninterrupted_theta(tmp_path
     assert [int(r.split(",")[0]) for r in rows] == list(range(1, 401))
     learned = [r.split(",")[1] for r in (tmp_path / "learn" / "metrics.csv").read_text().splitlines()[1:]]
     assert [r.split(",")[1] for r in rows] == learned
+    header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
+    counts = [header.index("module_messages"), header.index("agree_messages")]
+    assert len({tuple(r.split(",")[k] for k in counts) for r in rows}) == 1  # per episode, across the resume
     assert json.loads((out / "config.json").read_text())["resumed_from_episode"] <= killed_at
     assert not list(out.rglob("*.tmp"))
 

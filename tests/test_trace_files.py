@@ -230,8 +230,9 @@ def test_trace_info_labels_its_columns_and_export_runs_from_the_command_line(tmp
 
     assert main(["trace", "info", str(OLD_TRACE)]) == 0
     table = capsys.readouterr().out.splitlines()
-    header = next(i for i, line in enumerate(table) if line.split()[:2] == ["key", "messages"])
-    assert "first to last" in table[header] and table[header + 1].split()[:2] == ["srmr/old/m/0/act", "2"]
+    header = next(i for i, line in enumerate(table) if line.split()[:3] == ["key", "schema", "messages"])
+    assert "first to last" in table[header]
+    assert table[header + 1].split()[:3] == ["srmr/old/world/ctl", "srmr.ctl", "2"]  # the world's keys first
     out = tmp_path / "x.mcap"
     assert main(["trace", "export", str(OLD_TRACE), "--json", str(out)]) == 0
     assert f"wrote {out}: 14 JSON messages" in capsys.readouterr().out

@@ -85,7 +85,8 @@ def test_trace_of_a_three_process_run_decodes_and_matches_the_run_counters_witho
     world = json.loads((out / "world.json").read_text())
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert sum(c for k, c in counts.items() if _kind(k) in WORLD_KINDS) == world["messages_sent"]
-    assert sum(c for k, c in counts.items() if _kind(k) not in WORLD_KINDS) == int(rows[-1]["module_messages"])
+    per_episode = sum(int(r["module_messages"]) for r in rows)  # the ready reports come before episode 1
+    assert sum(c for k, c in counts.items() if _kind(k) not in WORLD_KINDS) == per_episode + CFG.n_modules
     n, eps = CFG.n_modules, CFG.episodes
     for i in range(n):
         assert counts[keys.obs(opts.run, i)] == counts[keys.act(opts.run, i)] == eps * CFG.steps

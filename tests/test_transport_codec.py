@@ -23,6 +23,7 @@ from srmr_actors.transport.codec import (
     Reject,
     RejectCounter,
     Schema,
+    array_range,
     decode,
     encode,
 )
@@ -385,3 +386,15 @@ def test_theta_rounds_carry_theta_of_either_sign_within_what_gaps_can_move_it() 
         bounds.agree(body([1e300]), cfg.rounds)
     with pytest.raises(Reject, match="outside"):
         bounds.agree(body([0.1], r=3.0), cfg.rounds)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=40),
+       st.lists(st.integers(-(2**31), 2**31 - 1), min_size=1, max_size=40))
+def test_array_range_is_min_max_and_finiteness_in_one_pass(floats: list[float], ints: list[int]) -> None:
+    f8, i4 = np.array(floats), np.array(ints, np.int32)
+    least, most, finite = array_range(f8)
+    assert finite == bool(np.isfinite(f8).all())
+    if finite:
+        assert (least, most) == (f8.min(), f8.max())
+    assert array_range(i4) == (i4.min(), i4.max(), True)

@@ -14,7 +14,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from world import ACTIONS, Lattice
+from world import ACTIONS, Lattice, rectangle, reference_action
+from world.actions import bits_mask
 
 DIRS = [(0, 0), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)]
 FACES = ((1, 0), (-1, 0), (0, 1), (0, -1))
@@ -218,3 +219,42 @@ def test_long_random_legal_walks(config, seed) -> None:
     for j in range(lat.n):
         assert lat.legal_mask(j).tolist() == fresh.legal_mask(j).tolist()
         assert lat.observe(j) == fresh.observe(j)
+
+
+def play_twins(batched: Lattice, steps: int, draw_ids, draw_action) -> int:
+    """Batches played by ``turn_views`` and ``step_many`` on one lattice and module by module on its
+    twin: asserts the two see and move alike; returns how often the batched lattice's grid grew."""
+    single, grew = batched.copy(), 0
+    for _ in range(steps):
+        ids = draw_ids()
+        obs, bits = batched.turn_views(ids)
+        assert obs.tolist() == [single.observe(i) for i in ids]
+        assert bits.tolist() == [single.legal_bits(i) for i in ids]
+        assert batched.turn_views(ids, legal=False)[1].tolist() == [511] * len(ids)
+        actions = [draw_action(o, b) for o, b in zip(obs, bits)]
+        width = batched._grid.shape[0]
+        batched.step_many(ids, actions)
+        grew += batched._grid.shape[0] != width
+        for i, a in zip(ids, actions):
+            single.step(i, a)
+        assert np.array_equal(batched.positions, single.positions)
+    return grew
+
+
+@settings(max_examples=60, deadline=None)
+@given(configurations(max_modules=8), supports, rules, st.integers(0, 2**32 - 1))
+def test_batched_turns_match_one_at_a_time(config, support, rule, seed) -> None:
+    """One compiled call per batch sees and moves exactly as ``observe``, ``legal_bits`` and ``step``."""
+    lat = Lattice(*config, support=support, support_rule=rule)
+    rng = np.random.default_rng(seed)
+    play_twins(lat, 60, lambda: [int(i) for i in rng.permutation(lat.n)[: rng.integers(1, lat.n + 1)]],
+               lambda o, b: int(rng.integers(9)))
+
+
+def test_batched_turns_grow_the_grid_mid_batch_like_single_steps() -> None:
+    """The reference gait walks a 5x3 robot past the grid's margin, three modules per batch."""
+    lat = Lattice(rectangle(5, 3).cells)
+    order = np.random.default_rng(0).permutation(np.tile(np.arange(lat.n), 300)).reshape(-1, 3).tolist()
+    batches = iter(order)
+    grew = play_twins(lat, len(order), lambda: next(batches), lambda o, b: reference_action(o, bits_mask(b)))
+    assert grew > 0

@@ -67,7 +67,7 @@ def agree_once(cfg: RunConfig, opts: ActorOptions, values: np.ndarray, out: Path
     run_actors(cfg, opts, out, agree_values=values)  # raises RunFailed (one line) if a part failed
     conv = convergence(agreement_history(out), values)
     with (out / "metrics.csv").open() as f:
-        messages = int(list(csv.DictReader(f))[-1]["agree_messages"])
+        messages = sum(int(r["agree_messages"]) for r in csv.DictReader(f))  # per episode
     write_csv(out / "agree.csv", {"round": conv.round, "time_s": conv.time_s, "max_error": conv.max_error,
                                   "disagreement": conv.disagreement, "rms_error": conv.rms_error})
     setting = f"delay={opts.delay} loss={opts.loss}"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from srmr_actors.engine.bench import engine_speed, floor_rate
+from srmr_actors.engine.bench import TWIN_SETUP, async_cost, engine_speed, floor_rate
 
 __all__ = ["bench", "shape_for"]
 
@@ -16,7 +16,7 @@ def shape_for(modules: int) -> str:
 
 
 def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False, tls: bool = False,
-          json_path: str | None = None) -> None:
+          json_path: str | None = None, async_episodes: int = 0) -> None:
     if json_path is not None and not actors:
         raise ValueError("--json writes the actor figures; add --actors")
     counts = [int(m) for m in modules.split(",") if m.strip()]
@@ -28,6 +28,11 @@ def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = Fal
         s = engine_speed(shape_for(n), eps)
         print(f"{s.shape:>8} {s.modules:>7} {s.episodes:>8} {s.seconds:>8.2f} "
               f"{s.decisions_per_second / 1e6:>8.2f} {s.decisions_per_second / floor:>6.2f} {s.warmup_seconds:>8.2f}")
+    if async_episodes:
+        sync, later = async_cost(async_episodes)
+        setup = ", ".join(f"{k} {v}" for k, v in TWIN_SETUP.items())
+        print(f"5x3 {setup}, {async_episodes:,} episodes: sync {sync.seconds:.1f} s, async in virtual time "
+              f"{later.seconds:.1f} s: {later.seconds / sync.seconds:.2f}x (target: at most 3x)")
     if actors:
         from .bench_actors import bench_actors
         from .bench_view import bench_view

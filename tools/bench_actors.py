@@ -55,9 +55,9 @@ def _fresh() -> tuple[str, str]:
     return fresh.run, fresh.endpoint
 
 
-def _timed_run(cfg: RunConfig, procs: int, tls: bool = False) -> tuple[float, float]:
-    """Median episode and agreement seconds of one actor run (the first episode, which pays for
-    process warm-up, left out when there are more than two)."""
+def _timed_run(cfg: RunConfig, procs: int, tls: bool = False) -> tuple[float, float, float]:
+    """Median episode, agreement and turns (play) seconds of one actor run (the first episode,
+    which pays for process warm-up, left out when there are more than two)."""
     run, endpoint = _fresh()
     opts = ActorOptions(run=run, endpoint=endpoint, procs=procs)
     with tempfile.TemporaryDirectory() as out:
@@ -66,8 +66,7 @@ def _timed_run(cfg: RunConfig, procs: int, tls: bool = False) -> tuple[float, fl
         run_actors(cfg, opts, out)
         rows = list(csv.DictReader((Path(out) / "metrics.csv").open()))
     rows = rows[1:] if len(rows) > 2 else rows
-    return (float(np.median([float(r["wall_s"]) for r in rows])),
-            float(np.median([float(r["agree_s"]) for r in rows])))
+    return tuple(float(np.median([float(r[name]) for r in rows])) for name in ("wall_s", "agree_s", "play_s"))
 
 
 def _skeleton(cfg: RunConfig, procs: int):
@@ -88,7 +87,7 @@ def measure_case(case: Case, procs: int, rtt: float, tls: bool = False) -> dict:
     """One case's figures: its skeleton right before and after the actor run, averaged."""
     cfg = case.cfg
     before = _skeleton(cfg, procs)
-    episode_s, agree_s = _timed_run(cfg, procs, tls)
+    episode_s, agree_s, play_s = _timed_run(cfg, procs, tls)
     after = _skeleton(cfg, procs)
     skel_ep = (before.episode + after.episode) / 2
     skel_round = (before.round + after.round) / 2
@@ -107,6 +106,7 @@ def measure_case(case: Case, procs: int, rtt: float, tls: bool = False) -> dict:
         "round_per_rtt": per_round / rtt,
         "msgs_per_s": before.messages_per_episode / episode_s,
         "episodes_per_s": 1.0 / episode_s,
+        "decision_us": play_s / (cfg.steps * cfg.n_modules) * 1e6,
         "skeleton_ms_before_after": [before.episode * 1e3, after.episode * 1e3],
     }
 
@@ -128,7 +128,7 @@ def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None
     if tls:
         print("skeletons on plain TCP: their ratios include what TLS costs")
     print(f"{'case':>17} {'episode ms':>10} {'skeleton':>8} {'ratio':>5} {'crit.path':>9} {'ratio':>5} "
-          f"{'round ms':>8} {'skel.':>5} {'ratio':>5} {'rnd/RTT':>7} {'msgs/s':>7} {'ep/s':>5}")
+          f"{'round ms':>8} {'skel.':>5} {'ratio':>5} {'rnd/RTT':>7} {'msgs/s':>7} {'ep/s':>5} {'dec us':>6}")
     results = []
     for case in _cases(episodes, big_episodes, steps, rounds):
         r = measure_case(case, procs, rtt, tls)
@@ -136,7 +136,7 @@ def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None
         print(f"{r['case']:>17} {r['episode_ms']:>10.1f} {r['skeleton_ms']:>8.1f} {r['ratio_skeleton']:>5.2f} "
               f"{r['critical_path_ms']:>9.1f} {r['ratio']:>5.2f} {r['round_ms']:>8.2f} "
               f"{r['skeleton_round_ms']:>5.2f} {r['round_ratio_skeleton']:>5.2f} {r['round_per_rtt']:>7.1f} "
-              f"{r['msgs_per_s']:>7.0f} {r['episodes_per_s']:>5.1f}", flush=True)
+              f"{r['msgs_per_s']:>7.0f} {r['episodes_per_s']:>5.1f} {r['decision_us']:>6.1f}", flush=True)
     doc = {"rtt_us": rtt * 1e6, "asyncio_rtt_us": artt * 1e6, "procs": procs, "episodes": episodes,
            "steps": steps, "rounds": rounds, "tls": tls, "cases": results}
     if json_path is not None:

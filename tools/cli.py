@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
+import re
 import signal
 import sys
 
@@ -44,7 +46,8 @@ def _bench(args: argparse.Namespace) -> int:
 
     if args.tls and not args.actors:
         raise ValueError("--tls times the actor engine over TLS; add --actors")
-    bench(modules=args.modules, episodes=args.episodes, actors=args.actors, tls=args.tls, json_path=args.json)
+    bench(modules=args.modules, episodes=args.episodes, actors=args.actors, tls=args.tls, json_path=args.json,
+          async_episodes=args.async_episodes)
     return 0
 
 
@@ -124,10 +127,42 @@ def _secret_flag(p: argparse.ArgumentParser) -> None:
 
 
 class _Parser(argparse.ArgumentParser):
-    """Usage errors in one line (the usage text is one --help away)."""
+    """Usage errors in one line (the usage text is one --help away) naming the nearest flag or choice to a
+    mistyped one; no prefix stands for a flag, so ``--episode`` is refused rather than taken for
+    ``--episodes``. Subcommands' parsers are of this class too (argparse makes them of their parent's)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **{"allow_abbrev": False, **kwargs})
+
+    def parse_args(self, args=None, namespace=None):
+        parsed, extra = self.parse_known_args(args, namespace)
+        if extra:
+            flags = [w.split("=")[0] for w in extra if w.startswith("-")]
+            self.error(f"unrecognized arguments: {' '.join(extra)}"
+                       f"{_nearest(flags, self._chosen(parsed)._option_string_actions)}")
+        return parsed
+
+    def _chosen(self, parsed: argparse.Namespace) -> argparse.ArgumentParser:
+        """The (sub)command parser the command line chose: an unknown flag is one of its flags mistyped."""
+        parser = self
+        while sub := next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None):
+            if getattr(parsed, sub.dest, None) not in sub.choices:
+                break
+            parser = sub.choices[getattr(parsed, sub.dest)]
+        return parser
 
     def error(self, message: str):
+        if bad := re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)$", message):
+            message += _nearest([bad.group(1)], re.findall(r"'([^']*)'", bad.group(2)))
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _nearest(words: list[str], known) -> str:
+    """"; did you mean X?" for the first of ``words`` close to one of ``known``, else nothing."""
+    for word in words:
+        if close := difflib.get_close_matches(word, list(known), n=1):
+            return f"; did you mean {close[0]}?"
+    return ""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -221,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tls", action="store_true",
                    help="with --actors: every link mutual TLS with access control (certificates made for the bench)")
     p.add_argument("--json", metavar="FILE", help="write the actor figures as JSON (with --actors)")
+    p.add_argument("--async", dest="async_episodes", type=int, default=0, metavar="E",
+                   help="also time an E-episode 5x3 trial with sync and with async agreement in virtual time")
     p.set_defaults(func=_bench)
 
     for name in COMMAND_MODULES:

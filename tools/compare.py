@@ -12,7 +12,6 @@ which the directories' configs differ, so that a difference of α does not read 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -20,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from srmr_actors.config import RunConfig
+from srmr_actors.files import read_csv_rows
 
 from .results import plot_curves
 
@@ -57,11 +57,13 @@ class Curves:
 
 
 def _rewards(metrics: Path) -> np.ndarray:
-    with metrics.open() as f:
-        rows = list(csv.DictReader(f))
+    rows = read_csv_rows(metrics)  # a partial last line (a run killed mid-write) is dropped
     if not rows or "reward" not in rows[0]:
         raise ValueError(f"{metrics} has no 'reward' column: not a learning run's metrics")
-    return np.array([float(r["reward"]) for r in rows])
+    try:
+        return np.array([float(r["reward"]) for r in rows])
+    except (TypeError, ValueError) as exc:  # a row cut short or a value that is no number
+        raise ValueError(f"{metrics} is damaged ({type(exc).__name__}: {exc})") from None
 
 
 def _stored(directory: Path) -> dict:
@@ -188,7 +190,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="compare.png", help="the PNG to write (default: compare.png)")
     p.add_argument("--last", type=int, default=1000, metavar="E",
                    help="the table's reward is the mean over the last E episodes (default: 1000)")
-    p.add_argument("--window", type=int, metavar="W", help="smoothing window in episodes (default: 1%% of the longest)")
+    p.add_argument("--window", type=int, metavar="W",
+                   help="smoothing window in episodes (default: 5%% of the longest, at most 1000)")
     p.add_argument("--first", type=int, metavar="E",
                    help="compare the first E episodes of every directory (default: all of them)")
     p.set_defaults(func=_main)

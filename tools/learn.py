@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from srmr_actors.config import RunConfig, check_procs
 from srmr_actors.engine.blocks import TrainResult, check_in_process, initial_theta, train
@@ -19,6 +18,7 @@ from srmr_actors.files import check_writable, holding
 from srmr_actors.policy import load_policy, save_policy
 from world.actions import N_ACTIONS
 
+from .episode_bar import EpisodeBar
 from .results import claim_out, plot_curves, write_config, write_csv, write_json
 
 __all__ = ["learn", "write_result"]
@@ -117,23 +117,15 @@ def _learn(cfg: RunConfig | None, out: Path, *, trials: int, procs: int | None, 
         frozen = np.abs(theta0).reshape(-1, cfg.n_obs, N_ACTIONS).sum(axis=(0, 2)) > 0
     cfgs = [cfg.replace(seed=cfg.seed + k) for k in range(trials)]
     procs = procs or min(trials, os.cpu_count() or 1)
-    bar = tqdm(total=cfg.episodes * trials, unit="ep", desc=f"learn {cfg.learner} {cfg.final_shape.name}",
-               disable=quiet, smoothing=0.05, postfix="compiling the engine (numba; ~40 s on a first run, then cached)")
-
-    compiling = not quiet
-
-    def progress(n: int) -> None:
-        nonlocal compiling
-        if compiling:  # the first episodes are done: compiling (or loading the cache) is over
-            compiling = False
-            bar.set_postfix_str("", refresh=False)
-        bar.update(n)
+    bar = EpisodeBar(total=cfg.episodes * trials, unit="ep",
+                     desc=f"learn {cfg.learner} {cfg.final_shape.name}", disable=quiet, smoothing=0.05,
+                     initial=state.done if state is not None else 0)
+    progress = bar.update
 
     def save(k: int, result: TrainResult) -> None:
         write_result(out / "trials" / f"trial-{k:03d}" if trials > 1 else out, result)
 
     if trials == 1:
-        progress(state.done if state is not None else 0)
         results = [_one_trial(cfg, out, theta0, frozen, state, checkpoint_every, bar, progress)]
         save(0, results[0])
         (out / CHECKPOINT).unlink(missing_ok=True)  # finished: nothing left to resume

@@ -63,13 +63,19 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     return (c[idx] - c[lo]) / (idx - lo)
 
 
+def smoothing_window(episodes: int) -> int:
+    """The learning curves' default trailing-mean window: 5 % of the run, so a curve shows some twenty
+    independent points whatever its length, within [1, 1000] episodes."""
+    return min(1000, max(1, episodes // 20))
+
+
 def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: str,
                 ylabel: str = "global reward (cells moved east per episode)",
                 reference: float | None = None, window: int | None = None,
                 counts: Mapping[str, str] | None = None) -> Path:
     """Learning curves: each entry is (trials, episodes); mean with a ± standard-error band, every
-    curve smoothed by one trailing mean (default window: 1 % of the longest curve), which the x
-    label states. The legend gives each curve's n, or ``counts[label]`` instead."""
+    curve smoothed by one trailing mean (default window: ``smoothing_window`` of the longest curve),
+    which the legend's title states. The legend gives each curve's n, or ``counts[label]`` instead."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -77,7 +83,7 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
 
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
     longest = max(np.atleast_2d(np.asarray(r)).shape[1] for r in curves.values())
-    w = window or max(1, longest // 100)
+    w = window or smoothing_window(longest)
     banded = False
     for label, runs in curves.items():
         runs = np.atleast_2d(np.asarray(runs, dtype=np.float64))
@@ -92,11 +98,11 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
     if reference is not None:
         ax.axhline(reference, color="k", ls="--", lw=1, label=f"reference gait ({reference:.2f})")
     smoothing = f"trailing mean over {w} episodes" if w > 1 else "not smoothed"
-    ax.set_xlabel(f"episode (curves: {smoothing}{'; bands: ± s.e. over trials' if banded else ''})")
+    ax.set_xlabel(f"episode{' (bands: ± s.e. over trials)' if banded else ''}")
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, title=f"curves: {smoothing}", title_fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

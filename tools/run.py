@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from srmr_actors.actors.launcher import (
     ActorRun,
@@ -30,6 +29,7 @@ from srmr_actors.transport.auth import new_secret, read_secret_file, write_secre
 from srmr_actors.transport.options import ActorOptions
 from srmr_actors.transport.private import config_digest
 
+from .episode_bar import EpisodeBar
 from .results import claim_out, plot_curves, write_actor_config
 
 __all__ = ["run", "check_actor_config"]
@@ -149,8 +149,9 @@ class LiveView:
 
 def _run(cfg: RunConfig, opts: ActorOptions, out: Path, *, quiet: bool, trace: str | Path | None, point,
          secret: str | None):
-    bar = tqdm(total=cfg.episodes, unit="ep", desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} "
-               f"({opts.procs} procs)", disable=quiet, initial=point.episode if point else 0)
+    bar = EpisodeBar(total=cfg.episodes, unit="ep",
+                     desc=f"run {cfg.learner}/{cfg.agreement} {cfg.final_shape.name} ({opts.procs} procs)",
+                     disable=quiet, initial=point.episode if point else 0)
 
     def on_end(ep: int, reward: float) -> None:
         bar.update(1)

@@ -62,14 +62,15 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
     ``"multihop"`` support signals (the observation gains the "I lack support" bit: 512 values);
     ``support_rule``: ``"freeze"`` or ``"no-overhang"``, used when support is on. ``seed``: seeds
     the turn-order stream until a ``reset(seed=...)`` replaces it. ``render_mode``: None,
-    ``"ansi"`` (``render()`` returns the lattice as ASCII art) or ``"rgb_array"`` (an ``(H, W, 3)``
+    ``"ansi"`` (``render()`` returns the lattice as ASCII art), ``"human"`` (``render()`` prints that
+    art: a terminal is the only display the world assumes) or ``"rgb_array"`` (an ``(H, W, 3)``
     uint8 image, 16 pixels a cell, of a view that follows the robot eastward and keeps its size).
     """
 
     # a plain class attribute, as AECEnv declares it (a ClassVar would clash with the base's annotation)
     metadata = {  # noqa: RUF012
         "name": "srmr_lattice_v0",
-        "render_modes": ["ansi", "rgb_array"],
+        "render_modes": ["ansi", "human", "rgb_array"],
         # one cycle through ``agents`` (reordered each timestep) is one timestep: see the module doc
         "is_parallelizable": True,
     }
@@ -113,7 +114,8 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
         if support_rule not in SUPPORT_RULES:
             raise ValueError(f"support rule {support_rule!r}: use one of {', '.join(SUPPORT_RULES)}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r}: use None, 'ansi' or 'rgb_array'")
+            modes = ", ".join(self.metadata["render_modes"])
+            raise ValueError(f"render_mode {render_mode!r}: use None or one of {modes}")
         self._steps = int(steps)
         self._prescreen = bool(prescreen)
         self._support = support
@@ -239,12 +241,16 @@ class LatticeAECEnv(AECEnv[AgentID, Obs, Action]):
     def render(self) -> str | None:
         if self.render_mode is None:
             gymnasium.logger.warn(
-                "render() called with render_mode None; make the env with render_mode='ansi' or 'rgb_array'"
+                "render() called with render_mode None; make the env with render_mode='ansi', 'human' or "
+                "'rgb_array'"
             )
             return None
         from .render import ascii_art, rgb_array  # Pillow and friends only when drawing
 
         pos = self._lattice.positions
+        if self.render_mode == "human":
+            print(ascii_art(pos, self._lattice.terrain), end="\n\n")
+            return None
         if self.render_mode == "ansi":
             return ascii_art(pos, self._lattice.terrain)
         return rgb_array(pos, self._lattice.terrain, bounds=self._view(pos), cell_px=16)

@@ -11,6 +11,7 @@ messages and waits.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import io
 import json
@@ -38,7 +39,7 @@ from ..transport.shim import Shim, parse_delay
 from .resume import restore_modules, save_modules_checkpoint
 from .waiting import wait_until
 
-__all__ = ["ModuleActor", "ModuleHost", "JoinRefused", "host_modules"]
+__all__ = ["HeldValues", "ModuleActor", "ModuleHost", "JoinRefused", "host_modules"]
 
 log = logging.getLogger("srmr.modules")
 
@@ -57,6 +58,8 @@ class ModuleActor:
         self.agree_event = asyncio.Event()
         self.waiting_for: Callable[[], bool] | None = None
         """What this module's agreement waits for now (None: not waiting); checked per arriving value."""
+        self.nbrs: frozenset[int] = frozenset()
+        """The modules whose agreement values this module mixes (its last reward's neighbours)."""
         self.act_out = bus.publisher(keys.act(run, mid), src=mid, run=run)
         self.agree_out = bus.publisher(keys.agree(run, mid), src=mid, run=run, shim=host.shim, together=True)
         self.stats_out = bus.publisher(keys.stats(run, mid), src=mid, run=run)
@@ -99,6 +102,7 @@ class ModuleActor:
             except Reject as exc:
                 host.rejects.add(exc, rec.key)
                 continue
+            host.mixes(self, m.body["nbrs"])
             await self.finish_episode(m.ep, m.body, agreement)
 
     async def finish_episode(self, ep: int, reward: dict, agreement: Agreement | None) -> None:
@@ -174,6 +178,33 @@ class OwnValues:
             del self._sent[payload]
 
 
+class HeldValues:
+    """Agreement values from senders that no hosted module mixes, kept undecoded (decoding and
+    checking a value costs ten times its unpacking) until a sender becomes a hosted module's
+    neighbour, or until the value's episode is surely over."""
+
+    def __init__(self) -> None:
+        self._held: collections.deque[tuple[int, int, Received]] = collections.deque()
+        """(sender, the process's oldest episode when it arrived, value), in arrival order."""
+
+    def hold(self, src: int, floor: int, rec: Received) -> None:
+        """Keep a value heard while the process's oldest episode is ``floor``. One heard at floor f
+        belongs to episode f + 1 at most (the receive window), so it is over once floor > f + 1."""
+        while self._held and self._held[0][1] < floor - 1:
+            self._held.popleft()
+        self._held.append((src, floor, rec))
+
+    def release(self, senders: set[int]) -> list[tuple[int, int, Received]]:
+        """The held values of these senders, in arrival order; they are held no longer."""
+        out = [h for h in self._held if h[0] in senders]
+        if out:
+            self._held = collections.deque(h for h in self._held if h[0] not in senders)
+        return out
+
+    def __len__(self) -> int:
+        return len(self._held)
+
+
 _BEAT_S = 0.5
 _STALL_S = 3.0
 """A gap between heartbeats this long means the process stood still (a compile or a GC pause is shorter)."""
@@ -204,6 +235,9 @@ class ModuleHost:
         self.actors = {mid: ModuleActor(mid, self) for mid in ids}
         self.inbox = AgreementInbox(cfg)
         self.own_values = OwnValues(opts.run)
+        self.mixed: set[int] = set()
+        """Senders whose agreement values some hosted module mixes: only theirs are decoded."""
+        self.held = HeldValues()
         self.agree_in = bus.subscribe(keys.module_wildcard(opts.run, "agree"))
         self.ctl_in = bus.subscribe(keys.world_ctl(opts.run))
         self.stopped = asyncio.Event()
@@ -214,30 +248,54 @@ class ModuleHost:
         return min(a.ep for a in self.actors.values())
 
     async def serve_agree(self) -> None:
-        """Decode each neighbour value once into the inbox, and wake the actors it completes a wait
-        for (only those: waking every module for every value costs a task switch each)."""
-        run = self.opts.run
+        """File each value into the inbox, decoded once and only if a hosted module mixes its sender's
+        values (:meth:`mixes`), and wake the actors it completes a wait for (only those: waking every
+        module for every value costs a task switch each)."""
         async for rec in self.agree_in:
             try:
                 _, _, src = keys.parse(rec.key)
                 if src is None or src >= self.n_modules:
                     raise Reject("sender", f"key {rec.key} names no module of this run")
-                floor = self.min_ep
-                m = self.own_values.take(rec.payload) if src in self.actors else None
-                if m is None:
-                    m = decode(rec.payload, AGREE, run=run, senders={src}, min_ep=max(0, floor - 1),
-                               max_ep=floor + 1, limits={"n_modules": self.n_modules})
-                    self.bounds.agree(m.body, m.t)
-                if m.ep < floor:
-                    continue  # the last round of the previous episode, for another process's modules
-                self.agree_seqs.check(rec.key, m)
-                self.inbox.add(m.ep, src, m.t, m.body)
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
-            for actor in self.actors.values():
-                if actor.waiting_for is not None and actor.waiting_for():
-                    actor.agree_event.set()
+            floor = self.min_ep
+            if src in self.actors or src in self.mixed:
+                self._file(src, floor, rec)
+                self._wake()
+            else:
+                self.held.hold(src, floor, rec)
+
+    def mixes(self, actor: ModuleActor, nbrs) -> None:
+        """``actor`` mixes these senders' values from now on: the held ones among them are filed."""
+        actor.nbrs = frozenset(int(j) for j in nbrs)
+        self.mixed = set().union(*(a.nbrs for a in self.actors.values()))
+        now = self.held.release(self.mixed)
+        for src, floor, rec in now:
+            self._file(src, floor, rec)
+        if now:
+            self._wake()
+
+    def _file(self, src: int, floor: int, rec: Received) -> None:
+        """Check one value heard when this process's oldest episode was ``floor`` and add it to the
+        inbox (unless its episode is over); a bad one is counted and dropped."""
+        try:
+            m = self.own_values.take(rec.payload) if src in self.actors else None
+            if m is None:
+                m = decode(rec.payload, AGREE, run=self.opts.run, senders={src}, min_ep=max(0, floor - 1),
+                           max_ep=floor + 1, limits={"n_modules": self.n_modules})
+                self.bounds.agree(m.body, m.t)
+            if m.ep < self.min_ep:
+                return  # the last round of the previous episode, for another process's modules
+            self.agree_seqs.check(rec.key, m)
+            self.inbox.add(m.ep, src, m.t, m.body)
+        except (Reject, ValueError) as exc:
+            self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
+
+    def _wake(self) -> None:
+        for actor in self.actors.values():
+            if actor.waiting_for is not None and actor.waiting_for():
+                actor.agree_event.set()
 
     async def wait(self, actor: ModuleActor, done: Callable[[], bool]) -> None:
         """Until ``done()`` holds for the inbox, or the round deadline passes."""

@@ -74,8 +74,7 @@ def save_world_checkpoint(out: Path, world) -> None:
     """The world after ``world.ep`` episodes: its stream, counter and config, with a checksum of them
     (a flipped digit would still be valid JSON)."""
     directory = out / _DIR
-    state = {"episode": world.ep, "rng": world.rng.bit_generator.state, "config": world.cfg.to_dict(),
-             "module_sent": {str(k): v for k, v in world.module_sent.items()}}
+    state = {"episode": world.ep, "rng": world.rng.bit_generator.state, "config": world.cfg.to_dict()}
     write_atomic(directory / f"world-{world.ep:08d}.json", json.dumps({**state, "sha256": _digest(state)}))
     _keep_last(directory, "world")
 
@@ -101,7 +100,6 @@ class WorldState:
 
     episode: int
     rng: dict
-    module_sent: dict[int, int]
     config: RunConfig | None
     """None in a checkpoint written before checkpoints carried their config."""
 
@@ -136,8 +134,7 @@ def read_world_checkpoint(path: Path, episode: int) -> WorldState:
         if state["episode"] != episode:
             raise ValueError(f"it holds episode {state['episode']!r}")
         config = RunConfig.from_dict(state["config"]) if "config" in state else None
-        return WorldState(episode, _valid_stream(state["rng"]),
-                          {int(k): int(v) for k, v in state["module_sent"].items()}, config)
+        return WorldState(episode, _valid_stream(state["rng"]), config)
     except Exception as exc:  # noqa: BLE001 - damaged bytes fail in many ways (JSON, keys, types, numpy)
         raise ValueError(f"{path} is damaged ({_why(exc)})") from None
 
@@ -231,8 +228,7 @@ def restore_world(world, point: ResumePoint) -> None:
     records = read_records(point.world.parent.parent / "metrics.csv", world.ep, world.cfg.steps * world.n)
     if len(records) != world.ep:
         raise ValueError(f"metrics.csv holds {len(records)} episodes, the checkpoint {world.ep}")
-    world.records = records
-    world.module_sent = state.module_sent
+    world.records = records  # message counts start afresh: the module processes are new
 
 
 def restore_modules(host, path: Path, episode: int) -> None:

@@ -38,9 +38,23 @@ from .metrics import EpisodeRecord
 from .resume import ResumePoint, restore_world
 from .waiting import wait_until
 
-__all__ = ["WorldService", "serve_world"]
+__all__ = ["WorldService", "module_ranges", "serve_world"]
 
 log = logging.getLogger("srmr.world")
+
+
+def module_ranges(ids) -> str:
+    """Module ids as runs and a count, short however many there are: "modules 3-17, 40 (16 modules)"
+    (past eight runs, the rest is "...")."""
+    ids = sorted(set(ids))
+    runs: list[list[int]] = []
+    for i in ids:
+        if runs and i == runs[-1][1] + 1:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    spans = ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs[:8]) + (", ..." if len(runs) > 8 else "")
+    return f"module {spans}" if len(ids) == 1 else f"modules {spans} ({len(ids)} modules)"
 
 
 class WorldService:
@@ -77,6 +91,9 @@ class WorldService:
         self.stopping = False
         self.deaths: dict[int, dict] = {}
         self.module_sent: dict[int, int] = {}
+        """Messages each module has sent since its process started (the ready report first), as it last
+        reported; with ``agree_sent``, what makes metrics.csv's counts per episode."""
+        self.agree_sent: dict[int, int] = {}
         self.module_rejects: dict[int, int] = {}
         run = opts.run
         self.ctl = bus.publisher(keys.world_ctl(run), src=WORLD, run=run)
@@ -218,7 +235,8 @@ class WorldService:
                                self.opts.startup_timeout)
         if not ok:
             missing = sorted(set(range(self.n)) - set(self.reports))
-            raise TimeoutError(f"world: modules {missing} did not report ready within {self.opts.startup_timeout}s")
+            raise TimeoutError(f"world: {module_ranges(missing)} did not report ready within "
+                               f"{self.opts.startup_timeout}s")
 
     async def run_episode(self) -> EpisodeRecord:
         """Play one episode, send the rewards, wait for every live module's report; returns its record."""
@@ -244,19 +262,22 @@ class WorldService:
         waiting = set(self.alive)
         if not await self._until(lambda: set(self.reports) >= (waiting & self.alive), self.opts.barrier_deadline):
             late = sorted((waiting & self.alive) - set(self.reports))
-            raise TimeoutError(f"world: modules {late} sent no end-of-episode report for episode {self.ep} "
+            raise TimeoutError(f"world: {module_ranges(late)} sent no end-of-episode report for episode {self.ep} "
                                f"within {self.opts.barrier_deadline}s")
         self.ctl.put(end_body(reward), ep=self.ep, t=cfg.steps)
         reports = list(self.reports.values())
-        for mid, rep in self.reports.items():
-            self.module_sent[mid] = int(rep.get("sent", 0))
+        sent = {mid: int(rep.get("sent", 0)) for mid, rep in self.reports.items()}
+        agree_sent = {mid: int(rep.get("agree_sent", 0)) for mid, rep in self.reports.items()}
+        module_msgs = sum(k - self.module_sent.get(mid, 1) for mid, k in sent.items())  # 1: its ready report
+        agree_msgs = sum(k - self.agree_sent.get(mid, 0) for mid, k in agree_sent.items())
+        self.module_sent.update(sent)
+        self.agree_sent.update(agree_sent)
         rec = EpisodeRecord(
             episode=self.ep + 1, reward=reward,
             agreed_reward=float(np.mean([rep["r_used"] for rep in reports])) if reports else 0.0,
             wall_s=time.perf_counter() - t0, play_s=play_s,
             agree_s=float(np.mean([rep.get("agree_s", 0.0) for rep in reports])) if reports else 0.0,
-            module_msgs=sum(self.module_sent.values()),
-            agree_msgs=int(sum(rep.get("agree_sent", 0.0) for rep in reports)),
+            module_msgs=module_msgs, agree_msgs=agree_msgs,
             turns=cfg.steps * self.n, missed=episode.missed, alive=len(self.alive))
         self.records.append(rec)
         self.ep += 1

@@ -65,3 +65,15 @@ def engine_speed(shape: str = "5x3", episodes: int = 2000, **changes: object) ->
     t0 = time.perf_counter()
     train(cfg)
     return EngineSpeed(shape, cfg.n_modules, episodes, cfg.steps, time.perf_counter() - t0, warm)
+
+
+TWIN_SETUP = dict(learner="agree-all", theta_rounds=1, rounds=10, agreement="metropolis", agree_delay="exp:1ms",
+                  agree_loss=0.1, staleness=2)
+"""The asynchrony study's learner under one of its conditions: what the virtual-time target is measured on."""
+
+
+def async_cost(episodes: int = 10_000, shape: str = "5x3") -> tuple[EngineSpeed, EngineSpeed]:
+    """The same trial with synchronous and with asynchronous agreement in virtual time, one after the
+    other in one process (docs/DESIGN.md §8: async at most 3x sync)."""
+    sync = engine_speed(shape, episodes, **{**TWIN_SETUP, "agree_delay": "0", "agree_loss": 0.0})
+    return sync, engine_speed(shape, episodes, mode="async", **TWIN_SETUP)

@@ -127,11 +127,14 @@ class WorldEpisode:
 
     def ask(self, t: int, ids: list[int], turns: list[int]) -> list[Ask]:
         """Timestep t's observations of the modules ``ids`` (their turns ``turns``), on the lattice as it is."""
-        obs, masks = self.lattice.turn_views(ids, self.cfg.prescreen)
+        lat = self.lattice
+        if len(ids) == 1:  # a sequential turn: two scalar calls cost less than building arrays for one
+            obs, masks = [lat.observe(ids[0])], [lat.legal_bits(ids[0]) if self.cfg.prescreen else ALL_LEGAL]
+        else:
+            obs, masks = (a.tolist() for a in lat.turn_views(ids, self.cfg.prescreen))
         for i in ids:
             self.awaiting[i] = t
-        return [Ask(i, t, {"obs": o, "mask": m, "turn": turn})
-                for i, o, m, turn in zip(ids, obs.tolist(), masks.tolist(), turns)]
+        return [Ask(i, t, {"obs": o, "mask": m, "turn": turn}) for i, o, m, turn in zip(ids, obs, masks, turns)]
 
     def apply(self, ids: list[int]) -> None:
         """Move the modules ``ids`` by their answers, in order (NOP without one)."""
@@ -143,7 +146,10 @@ class WorldEpisode:
                 self.missed += 1
                 a = 0
             actions.append(a)
-        self.lattice.step_many(ids, actions)
+        if len(ids) == 1:
+            self.lattice.step(ids[0], actions[0])
+        else:
+            self.lattice.step_many(ids, actions)
 
     def take_arrived(self) -> list[int]:
         """The modules that answered since the last call, in arrival order."""

@@ -119,7 +119,7 @@ def convergence_png(conv: Convergence, title: str) -> bytes:
     ax.semilogy(conv.round, np.maximum(conv.rms_error, floor), "s--", label="RMS error to the round-0 mean")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("agreement round k")
-    ax.set_ylabel("reward estimate")
+    ax.set_ylabel("spread and error of the modules'\nreward estimates (cells, log scale)")
     ax.set_title(title, fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)

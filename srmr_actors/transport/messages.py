@@ -18,7 +18,7 @@ import numpy as np
 from world.actions import N_ACTIONS
 from world.observation import N_OBS_SUPPORT
 
-from .codec import F64_ARRAY, I32_ARRAY, Field, Reject, Schema
+from .codec import F64_ARRAY, I32_ARRAY, Field, Reject, Schema, array_range
 from .keys import Kind
 
 __all__ = ["ACT", "AGREE", "CTL", "N_ACTIONS", "N_OBS", "OBS", "REWARD", "SCHEMAS", "STATS", "WireBounds"]
@@ -126,7 +126,10 @@ class WireBounds:
                 raise Reject("range", f"{name}={float(values)!r} is outside [{lo:g}, {hi:g}]")
             return
         values = np.asarray(values, dtype=np.float64)
-        if len(values) and (values.min() < lo - slack or values.max() > hi + slack):
+        if not len(values):
+            return
+        least, most, _ = array_range(values)
+        if least < lo - slack or most > hi + slack:
             worst = values[np.argmax(np.maximum(lo - values, values - hi))]
             raise Reject("range", f"{name}={worst!r} is outside [{lo:g}, {hi:g}]")
 

@@ -11,8 +11,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image
 
-from .checks import _auto_bounds, _cells, _check_fps, _frames, _int_in, _titles
-from .image import _MAX_CELL_PX, _draw, _title_lines
+from .checks import _auto_bounds, _cells, _check_fps, _frames, _titles
+from .image import _draw, _figure_cell_px, _title_lines
 from .palette import (
     _GRID,
     _GROUND,
@@ -76,7 +76,7 @@ def gif_bytes(
     *,
     titles: Sequence[str] | None = None,
     fps: float = 8.0,
-    cell_px: int = 16,
+    cell_px: int | None = None,
 ) -> bytes:
     """An episode as an animated GIF that loops forever: one frame per lattice state.
 
@@ -86,14 +86,15 @@ def gif_bytes(
     separate frames (pixel (0, 0) alternates between two near-identical colours).
 
     Raises ValueError for an empty ``frames``, a bad frame (see ``ascii_art``), ``titles`` of the
-    wrong length, ``fps`` outside (0, 100], ``cell_px`` outside [2, 512].
+    wrong length, ``fps`` outside (0, 100], ``cell_px`` outside [2, 512]. The default ``cell_px``: 16
+    pixels, or more to make the animation at least FIGURE_PX (480) wide.
     """
     ter = _cells(terrain, "terrain")
     seq = _frames(frames, ter)
     names = _titles(titles, len(seq))
     fps = _check_fps(fps)
-    cell_px = _int_in(cell_px, "cell_px", 2, _MAX_CELL_PX)
     view = _auto_bounds(seq, ter)
+    cell_px = _figure_cell_px(cell_px, view, 16)
     wrapped = [_title_lines(t, view, cell_px) for t in names] if names else [[] for _ in seq]
     rows = max(len(w) for w in wrapped)
     palette = _gif_palette()

@@ -29,6 +29,8 @@ from .palette import (
 _MAX_PIXELS = 40_000_000
 """Refuse images larger than this (a stray coordinate must not eat the machine's memory)."""
 _MAX_CELL_PX = 512
+FIGURE_PX = 480
+"""The least width of a figure drawn at the default cell size: what a paper's column can print."""
 _TITLE_FONT_PX = 12
 _TITLE_MARGIN = 4
 
@@ -160,6 +162,13 @@ def _draw(
     return img
 
 
+def _figure_cell_px(cell_px: int | None, view: Bounds, least: int) -> int:
+    """``cell_px`` if given, else cells of at least ``least`` pixels that make the view FIGURE_PX wide."""
+    if cell_px is None:
+        return min(_MAX_CELL_PX, max(least, math.ceil(FIGURE_PX / (view[1] - view[0] + 1))))
+    return _int_in(cell_px, "cell_px", 2, _MAX_CELL_PX)
+
+
 def _title_lines(title: str, bounds: Bounds, cell_px: int) -> list[str]:
     width = (bounds[1] - bounds[0] + 1) * cell_px - 2 * _TITLE_MARGIN
     return _wrap(title, _font(), max(width, 1))
@@ -170,7 +179,7 @@ def png_bytes(
     terrain: ArrayLike = (),
     *,
     title: str | None = None,
-    cell_px: int = 24,
+    cell_px: int | None = None,
     bounds: Bounds | None = None,
     colors: ArrayLike | None = None,
     cmap: str = "viridis",
@@ -183,7 +192,8 @@ def png_bytes(
     colormap ``cmap`` over ``vlim`` (default: the values' min..max). Terrain is hatched grey,
     the ground (y < 0) a dark band. ``bounds`` fixes the view (cells outside are not drawn);
     the image is ``(xmax-xmin+1)*cell_px`` wide and ``(ymax-ymin+1)*cell_px`` tall, plus a
-    title band on top when ``title`` is a non-empty string (wrapped to the width).
+    title band on top when ``title`` is a non-empty string (wrapped to the width). The default
+    ``cell_px``: 24 pixels, or more to make the image at least FIGURE_PX (480) wide.
 
     Raises ValueError for bad arrays (see ``ascii_art``), bad ``bounds``, ``cell_px`` outside
     [2, 512], ``colors`` not of shape (N,) or not finite, or an image over 40 Mpixel.
@@ -202,16 +212,16 @@ def rgb_array(positions: ArrayLike, terrain: ArrayLike = (), *, cell_px: int = 2
     return np.asarray(_image(positions, terrain, cell_px=cell_px, bounds=bounds), dtype=np.uint8)
 
 
-def _image(positions: ArrayLike, terrain: ArrayLike, *, title: str | None = None, cell_px: int = 24,
+def _image(positions: ArrayLike, terrain: ArrayLike, *, title: str | None = None, cell_px: int | None = None,
            bounds: Bounds | None = None, colors: ArrayLike | None = None, cmap: str = "viridis",
            vlim: tuple[float, float] | None = None) -> Image.Image:
     pos = _cells(positions, "positions")
     ter = _cells(terrain, "terrain")
     _check_world(pos, ter)
-    cell_px = _int_in(cell_px, "cell_px", 2, _MAX_CELL_PX)
     if title is not None and not isinstance(title, str):
         raise TypeError(f"title must be a str or None, got {type(title).__name__}")
     view = _auto_bounds([pos], ter) if bounds is None else _check_bounds(bounds)
+    cell_px = _figure_cell_px(cell_px, view, 24)
     fills = _module_fills(pos.shape[0], colors, cmap, vlim)
     lines = _title_lines(title, view, cell_px) if title else []
     return _draw(pos, ter, view, cell_px, fills, lines, len(lines))
