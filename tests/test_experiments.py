@@ -484,22 +484,25 @@ def test_report_shows_an_actor_trial_under_way_from_its_run_directory(tmp_path):
     assert "Finished: 0 of 5 trials" in md
 
 
-def test_episodes_a_cut_short_actor_trial_checkpointed_count_as_done_not_as_this_sittings_progress(tmp_path):
+def test_episodes_a_cut_short_actor_trial_checkpointed_count_as_done_not_as_this_sittings_progress(tmp_path,
+                                                                                                   monkeypatch):
     """The progress bar starts at them: counted as speed they made a resumed sitting's rate and
-    time left wrong by orders of magnitude."""
-    from srmr_actors.actors.launcher import split_ids
+    time left wrong by orders of magnitude. Which episode a trial resumes from is resume_point's to
+    say (tests/test_damaged_files.py checks it on real checkpoints); here it says 20."""
+    from types import SimpleNamespace
+
+    from srmr_actors.actors import resume
 
     plan = plan_experiment("async-agreement", out=tmp_path, scale="tiny")
     trial = next(t for t in plan.pending if t.condition.key == "zenoh")
     run = tmp_path / "zenoh" / "trial-000-run"
-    (run / "checkpoints").mkdir(parents=True)
+    run.mkdir(parents=True)
     (run / "trial.json").write_text(json.dumps({"config": trial.config.to_dict(), "delay": "0", "loss": 0.0,
                                                 "procs": 2}))
-    first, second = (ids[0] for ids in split_ids(trial.config.n_modules, 2))
-    for name in ("world-00000020.json", "world-00000030.json", f"modules-{first:05d}-00000020.npz",
-                 f"modules-{second:05d}-00000020.npz", f"modules-{first:05d}-00000030.npz"):
-        (run / "checkpoints" / name).write_text("")
-    assert plan.resumed_episodes == 20  # the newest episode every part saved, as resuming takes it
+    asked = []
+    monkeypatch.setattr(resume, "resume_point", lambda out, blocks, cfg: asked.append(out) or SimpleNamespace(episode=20))
+    assert plan.resumed_episodes == 20
+    assert asked == [run]
     assert plan.pending_episodes == sum(t.config.episodes for t in plan.pending)  # the bar's total stays whole
     (run / "trial.json").unlink()  # not a trial that would go on: it starts afresh
     assert plan.resumed_episodes == 0

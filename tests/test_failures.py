@@ -117,7 +117,7 @@ def _crc_damaged() -> bytes:
     (b"", "not an srmr policy"),
     (lambda: _policy()[:200], "not an srmr policy"),
     (_crc_damaged, "not an srmr policy"),
-    (lambda: _policy(episodes="ten"), "'episodes'"),
+    (lambda: _policy(episodes="ten"), "episodes 'ten'"),
     (lambda: _policy(np.full((2, 256, 9), np.nan)), "NaN or infinite"),
     (lambda: _policy(np.full((2, 256, 9), np.inf)), "NaN or infinite"),
 ], ids=["empty", "truncated", "crc-damaged", "wrongly-typed-config", "nan-theta", "inf-theta"])

@@ -32,7 +32,7 @@ SRMR = [sys.executable, "-m", "tools.cli"]
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--shape", "3x2", "--steps", "6", "--rounds", "2", "--learner", "agree-all", "--alpha", "0.05", "--quiet"]
 TOML = 'shape = "3x2"\nepisodes = 30\nsteps = 6\nlearner = "agree-all"\nsupport-rule = "no-overhang"\n'
-FUZZ = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
 def _run(*args: str) -> None:

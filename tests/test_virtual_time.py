@@ -9,6 +9,7 @@ import pytest
 
 from srmr_actors.config import RunConfig
 from srmr_actors.engine.blocks import train
+from srmr_actors.engine.checkpoint import load_state, save_state
 
 ASYNC = RunConfig(shape="4x3", episodes=40, steps=20, learner="agree-all", rounds=5, theta_rounds=1, seed=5,
                   alpha=0.05, mode="async", agree_delay="exp:1ms", agree_loss=0.1)
@@ -44,3 +45,19 @@ def test_learn_refuses_virtual_time_it_cannot_use_in_one_line(tmp_path, flags, s
     assert p.returncode != 0 and says in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_trial_resumed_from_its_checkpoint_ends_as_one_never_interrupted(tmp_path):
+    """Virtual time's draws are counter-based: a resumed trial has no stream of them to restore."""
+    saved = []
+
+    def keep(state):
+        if not saved:
+            save_state(tmp_path / "ckpt.npz", state)
+            saved.append(state.done)
+
+    whole = train(ASYNC, on_checkpoint=keep, checkpoint_every=15)
+    resumed = train(ASYNC, resume=load_state(tmp_path / "ckpt.npz"), checkpoint_every=15)
+    assert saved == [15]
+    np.testing.assert_array_equal(resumed.theta, whole.theta)
+    np.testing.assert_array_equal(resumed.rewards, whole.rewards)
