@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from srmr_actors.config import RunConfig
+from srmr_actors.experiments.intervals import paired
 from srmr_actors.files import read_csv_rows
 
 from .results import plot_curves
@@ -174,8 +175,30 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
         print(f"{c.label:<{width}}  {c.config.get('learner', '?'):>12}  {shape:>5}  "
               f"{c.config.get('activation', '?'):>10}  {c.trials:>6}  "
               f"{c.rewards.shape[1]:>8}  {c.seed_text:>{seed_width}}  {mean:+.3f}{spread}")
+    _paired_lines(curves, last)
     print(f"plot in {out}")
     return curves
+
+
+def _per_seed(c: Curves, last: int) -> dict:
+    """Each trial's mean reward over its last episodes, by seed (none when the seeds or trials are unknown)."""
+    if c.mean_only or len(c.seeds) != len(c.rewards):
+        return {}
+    tail = c.rewards[:, -min(last, c.rewards.shape[1]):].mean(axis=1)
+    return dict(zip(c.seeds, tail.tolist()))
+
+
+def _paired_lines(curves: list[Curves], last: int) -> None:
+    """Each directory against the first, paired by the seeds both ran: n, the mean difference and its
+    95 % t-interval, and the ratio's (docs/DESIGN.md §7)."""
+    first = _per_seed(curves[0], last)
+    for c in curves[1:]:
+        d = paired(_per_seed(c, last), first)
+        if d.n < 2:
+            continue
+        r = d.ratio
+        print(f"{c.label} minus {curves[0].label}, paired by seed (95 % t-interval): {d.words(3)}; "
+              f"ratio {r[0]:.1%} ({r[1]:.1%} to {r[2]:.1%})")
 
 
 def _main(args: argparse.Namespace) -> int:

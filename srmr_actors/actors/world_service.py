@@ -226,6 +226,8 @@ class WorldService:
         for i in range(self.n):
             lat.observe(i)
             lat.step(i, int(np.flatnonzero(lat.legal_mask(i))[-1]))
+        lat.step_many([0, 0], [0, 0])  # the batch calls of snapshot and free turns
+        lat.turn_views([0, 0])
         lat.neighbors(0)
 
     # -- episodes -------------------------------------------------------------------------------
