@@ -326,3 +326,22 @@ def test_recording_keeps_up_with_a_15_module_run(tmp_path):
           f"playing and agreeing; missing {info['missing']}, dropped {rec['dropped_by_recorder']}")
     assert info["missing"] == 0 and rec["missing"] == 0 and rec["dropped_by_recorder"] == 0
     assert verify(trace, "world").identical
+
+
+def test_timing_reads_every_agreement_message_and_sync_rounds_mix_fresh_values(traced, tmp_path):
+    """srmr trace timing: one delay per agreement message, and under sync agreement a module mixes
+    round k's values after they came: staleness 0 for nearly all of them (the recorder's clock stands
+    in for the module's, so a few may look one round old)."""
+    from srmr_actors.trace.timing import agreement_timing
+    from tools.trace_cli import timing
+
+    _, _, trace_path, _ = traced
+    t = agreement_timing(read_trace(trace_path))
+    wire_rounds = CFG.rounds + CFG.theta_rounds
+    assert sum(len(v) for v in t.delays_s.values()) == CFG.n_modules * CFG.episodes * wire_rounds
+    assert sorted(t.delays_s) == list(range(CFG.n_modules))
+    assert (t.all_delays_s > 0).all() and (t.all_delays_s < 5).all()
+    assert t.staleness.size + t.none_yet > 0
+    assert (t.staleness == 0).mean() > 0.9
+    summary = timing(trace_path, tmp_path / "timing.json")
+    assert json.loads((tmp_path / "timing.json").read_text()) == json.loads(json.dumps(summary))

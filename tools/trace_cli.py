@@ -167,6 +167,25 @@ def info(path: str | Path) -> str:
     return text
 
 
+def timing(path: str | Path, json_out: str | Path | None = None) -> dict:
+    """``srmr trace timing FILE [--json OUT]``: agreement delays and the staleness of mixed values."""
+    from srmr_actors.files import write_json
+    from srmr_actors.trace.timing import agreement_timing
+
+    summary = agreement_timing(read_trace(path)).summary()
+    q = summary["delay_quantiles_s"]
+    print(f"{summary['messages']} agreement messages; delay (recorder receipt - sender stamp), ms: "
+          + (", ".join(f"q{float(k):g} {v * 1e3:.3f}" for k, v in q.items()) if q else "none"))
+    hist = summary["staleness_histogram"]
+    total = sum(hist.values()) + summary["mixed_before_any_arrival"]
+    print("staleness of mixed neighbour values (rounds behind: share): "
+          + ", ".join(f"{k}: {v / total:.1%}" for k, v in hist.items())
+          + f", none yet: {summary['mixed_before_any_arrival'] / total:.1%}" if total else "no mixed values")
+    if json_out is not None:
+        write_json(json_out, summary)
+    return summary
+
+
 def export(path: str | Path, json_out: str | Path, *, lattice: bool = False) -> dict[str, int]:
     """``srmr trace export FILE --json OUT.mcap [--lattice]``: the trace with JSON-encoded channels."""
     from srmr_actors.trace.export import LATTICE_TOPIC, export_json
@@ -219,6 +238,11 @@ def _render(args: argparse.Namespace) -> int:
 
 def _info(args: argparse.Namespace) -> int:
     info(args.file)
+    return 0
+
+
+def _timing(args: argparse.Namespace) -> int:
+    timing(args.file, args.json)
     return 0
 
 
@@ -285,6 +309,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     q = tsub.add_parser("info", help="keys, message counts, time span and gaps")
     q.add_argument("file", help="MCAP trace")
     q.set_defaults(func=_info)
+    q = tsub.add_parser("timing", help="agreement messages' delays and how stale the values modules mixed were")
+    q.add_argument("file", help="MCAP trace of a run (srmr run --trace)")
+    q.add_argument("--json", metavar="OUT.json", help="also write the quantiles and the histogram as JSON")
+    q.set_defaults(func=_timing)
     q = tsub.add_parser("export", help="write the trace again with JSON-encoded messages, for generic MCAP viewers")
     q.add_argument("file", help="MCAP trace")
     q.add_argument("--json", required=True, metavar="OUT.mcap", help="the MCAP file to write (JSON channels, "

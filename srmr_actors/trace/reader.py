@@ -19,6 +19,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import MCAP0_MAGIC
 
 from srmr_actors.config import RunConfig
+from srmr_actors.transport import keys
 
 from .writer import CONFIG_METADATA, RECORDING_METADATA
 
@@ -49,6 +50,19 @@ class Trace:
     """Whether the file ended with its footer; False for a truncated or damaged file."""
     problem: str = ""
     """Why reading stopped early, with the byte offset; empty when complete."""
+
+    def run_id(self, purpose: str = "this") -> str:
+        """The one run the trace's keys name; ValueError naming them when there are several or none
+        (``purpose`` says what needs one, in the message)."""
+        runs = set()
+        for m in self.messages:
+            try:
+                runs.add(keys.parse(m.key)[0])
+            except ValueError:
+                continue
+        if len(runs) != 1:
+            raise ValueError(f"trace {self.path} holds runs {sorted(runs)}; {purpose} needs exactly one")
+        return runs.pop()
 
     @property
     def config(self) -> RunConfig:

@@ -131,18 +131,6 @@ def _index(trace: Trace, run: str, n: int) -> list[_Rec]:
     return out
 
 
-def _run_of(trace: Trace) -> str:
-    runs = set()
-    for m in trace.messages:
-        try:
-            runs.add(keys.parse(m.key)[0])
-        except ValueError:
-            continue
-    if len(runs) != 1:
-        raise ValueError(f"trace {trace.path} holds runs {sorted(runs)}; verify needs exactly one")
-    return runs.pop()
-
-
 class _Outbox:
     """What the re-executed actor sends: encoded like the real Outbox, seq counted per key."""
 
@@ -322,7 +310,7 @@ def verify(trace: Trace, actor: str = "world") -> Verdict:
     and for configurations whose re-execution would depend on timing (see the module docstring).
     """
     cfg = trace.config
-    run = _run_of(trace)
+    run = trace.run_id("verify")
     n = cfg.n_modules
     head, _, tail = actor.partition("/")
     if actor != "world" and (head != "m" or not tail.isdigit() or not 0 <= int(tail) < n):
