@@ -20,7 +20,7 @@ def test_learn_says_it_compiles_and_evaluate_tests_with_the_protocol_seed(tmp_pa
     out = tmp_path / "r"
     p = srmr("learn", "--shape", "3x2", "--episodes", "30", "--seed", "7", "--out", out)
     assert p.returncode == 0, p.stderr
-    assert "compiling the engine" in p.stderr
+    assert "compiling (first run only" in p.stderr
     p = srmr("evaluate", out / "policy.npz", "--runs", "3")
     assert p.returncode == 0, p.stderr
     assert "test seed 1000007 (1,000,000 + the learning seed" in p.stdout
