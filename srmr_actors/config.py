@@ -8,6 +8,8 @@ import numbers
 import re
 from dataclasses import asdict, dataclass, fields, replace
 
+import numpy as np
+
 from world import Shape, shape_from_spec
 from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 from world.observation import n_observations

@@ -24,8 +24,8 @@ from world.lattice import rule_code, support_code
 
 from ..config import IN_PROCESS_ACTIVATIONS, RunConfig
 from ..learning.agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code, robust_push_sum_sync
-from ..learning.agreement_vector import REWARD, pack, unpack, vector_length
-from ..learning.gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
+from ..learning.agreement_vector import REWARD, pack, vector_length
+from ..learning.gaps import decide, exp_table, gaps_update, refresh_exp
 from ..streams import lost_messages, module_rng, world_rng
 from .checkpoint import TrainState
 from .updates import AGREE_ALL, AGREE_REWARD, CENTRALIZED, LOCAL, agreed_update
