@@ -254,6 +254,30 @@ def _csr_from_grid(grid, ox, oy, pos):
 
 
 @njit(cache=True)
+def _with_weight(X):
+    """X with push-sum's weight column (1) appended: what push-sum agrees on."""
+    n, m = X.shape
+    Xw = np.empty((n, m + 1))
+    for i in range(n):
+        for k in range(m):
+            Xw[i, k] = X[i, k]
+        Xw[i, m] = 1.0
+    return Xw
+
+
+@njit(cache=True)
+def _mixed_rows(policy):
+    """The rows theta mixing runs over, ascending: those some module has changed and GAPS may change."""
+    rows = np.empty(policy.dirty.shape[0], dtype=np.int64)
+    nr = 0
+    for o in range(policy.dirty.shape[0]):
+        if policy.dirty[o] and not policy.frozen[o]:
+            rows[nr] = o
+            nr += 1
+    return rows, nr
+
+
+@njit(cache=True)
 def _agree(X, graph, sched, used):
     """Agree on the rows of X over ``graph`` as ``sched`` (a :class:`Rounds`) says; ``used[0]`` gets the
     rounds run. Push-sum carries a weight as an extra last column and estimates s / w; with lost
@@ -263,11 +287,7 @@ def _agree(X, graph, sched, used):
     n, m = X.shape
     if alg != PUSH_SUM:
         return agree_sync(X, indptr, indices, pos, alg, rounds, np.empty((n, m)), np.empty(4), first_round, eps, used)
-    Xw = np.empty((n, m + 1))
-    for i in range(n):
-        for k in range(m):
-            Xw[i, k] = X[i, k]
-        Xw[i, m] = 1.0
+    Xw = _with_weight(X)
     if lost.shape[0] > 0:
         robust_push_sum_sync(Xw, indptr, indices, lost)
         used[0] = lost.shape[0]
@@ -287,15 +307,10 @@ def mix_theta(policy, graph, sched) -> None:
     """theta mixing (docs/DESIGN.md §3): ``sched.rounds`` agreement rounds on the modules' theta tables,
     over the rows some module has changed (``policy.dirty``; the others are still equal everywhere),
     frozen rows left alone; ``sched`` as for :func:`_agree` (no epsilon stop)."""
-    theta, expt, frozen, dirty = policy
+    theta, expt = policy.theta, policy.expt
     rounds = sched.rounds
     n, n_obs, n_act = theta.shape
-    rows = np.empty(n_obs, dtype=np.int64)
-    nr = 0
-    for o in range(n_obs):
-        if dirty[o] and not frozen[o]:
-            rows[nr] = o
-            nr += 1
+    rows, nr = _mixed_rows(policy)
     if nr == 0 or rounds == 0:
         return
     X = np.empty((n, nr * n_act))
@@ -401,31 +416,15 @@ def _agreement_vectors(learner, policy, counters, r):
 
 
 @njit(cache=True)
-def _learn_async(learning, policy, X, urows, nu, alpha, graph, hat, episode, counters) -> tuple[float, int]:
-    """Agreement, updates and theta mixing of one episode in virtual time (``engine.virtual_time``)."""
-    n, m = X.shape
-    push_sum = learning.alg == PUSH_SUM
-    x0 = np.empty((n, m + (1 if push_sum else 0)))
-    x0[:, :m] = X
-    if push_sum:
-        x0[:, m] = 1.0
-    rows = np.empty(policy.dirty.shape[0], dtype=np.int64)
-    n_mix = 0
-    for o in range(policy.dirty.shape[0]):
-        if policy.dirty[o] and not policy.frozen[o]:
-            rows[n_mix] = o
-            n_mix += 1
-    rounds_run = np.zeros(n, dtype=np.int64)
+def _learn_async(learning, policy, X, urows, nu, alpha, graph, hat, episode, counters):
+    """Agreement, updates and theta mixing of one episode in virtual time (``engine.virtual_time``);
+    returns each module's agreed reward (N, 1) and the most reward rounds a module ran."""
+    x0 = _with_weight(X) if learning.alg == PUSH_SUM else X
+    rows, n_mix = _mixed_rows(policy)
+    rounds_run = np.zeros(X.shape[0], dtype=np.int64)
     agreed = learn_async(x0, policy, counters, learning, alpha, urows, nu, hat, rows, n_mix, graph, episode,
                          rounds_run)
-    mean_r = 0.0
-    for i in range(n):
-        mean_r += X[i, REWARD]
-    mean_r /= n
-    err = 0.0
-    for i in range(n):
-        err = max(err, abs(agreed[i] - mean_r))
-    return err, rounds_run.max()
+    return agreed.reshape((X.shape[0], 1)), rounds_run.max()
 
 
 @njit(cache=True)
@@ -451,7 +450,8 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> t
     graph = Graph(indptr, indices, board.pos)
     X, urows, nu = _agreement_vectors(learning.learner, policy, counters, r)
     if learning.clock.asynchronous:
-        return _learn_async(learning, policy, X, urows, nu, alpha, graph, hat, episode, counters)
+        agreed, rounds_run = _learn_async(learning, policy, X, urows, nu, alpha, graph, hat, episode, counters)
+        return _max_error(agreed, mean_r), rounds_run
     used = np.zeros(1, dtype=np.int64)
     k = min(lost.shape[0], learning.rounds)
     est = _agree(X, graph, Rounds(learning.alg, learning.rounds, 0, learning.eps, lost[:k]), used)

@@ -154,6 +154,15 @@ def _slot(indptr, indices, j, i) -> int:
 
 
 @njit(cache=True)
+def _fresh(heard, i, deg, need) -> bool:
+    """Every neighbour of module i has sent some round >= need (bounded staleness)."""
+    for s in range(deg):
+        if heard[i, s] < need:
+            return False
+    return True
+
+
+@njit(cache=True)
 def _send(ph, i, r, wire, t, indptr, indices, push_sum, clock, episode, ev) -> None:
     """Module i's round-r message (its value, or push-sum's running sums) on every link that keeps it."""
     deg = indptr[i + 1] - indptr[i]
@@ -241,7 +250,6 @@ def learn_async(x0, policy, counters, learning, alpha, urows, nu, hat, mix_rows,
     rnd = np.zeros(n, np.int64)
     status = np.zeros(n, np.int64)
     token = np.zeros(n, np.int64)
-    started = np.zeros(n)
     est_prev = np.empty(n)
     agreed = np.empty(n)
     heard = np.full((n, _MAX_DEG), -1, np.int64)
@@ -259,47 +267,33 @@ def learn_async(x0, policy, counters, learning, alpha, urows, nu, hat, mix_rows,
         t = ev.time[e]
         kind, i, a, wire = ev.what[e, 0], ev.what[e, 1], ev.what[e, 2], ev.what[e, 3]
         if kind == _ARRIVAL:
-            if wire > heard[i, a]:
-                heard[i, a] = wire
-            ph = reward if wire < rounds else mixing
-            if wire - (0 if wire < rounds else rounds) > ph.best[i, a]:
-                ph.best[i, a] = wire - (0 if wire < rounds else rounds)
+            heard[i, a] = max(heard[i, a], wire)
+            ph, r = (reward, wire) if wire < rounds else (mixing, wire - rounds)
+            ph.best[i, a] = max(ph.best[i, a], r)
             if status[i] != _WAITING:
                 continue
         elif a != token[i]:
             continue  # a deadline that a mix has overtaken
         ph = reward if phase[i] == 0 else mixing
         base = 0 if phase[i] == 0 else rounds
-        if kind == _READY and status[i] == _SENDING:
-            total = rounds if phase[i] == 0 else theta_rounds
-            if rnd[i] >= total:
-                finished = True
-            else:
-                _send(ph, i, rnd[i], base + rnd[i], t, indptr, indices, push_sum, clock, episode, ev)
-                status[i] = _WAITING
-                token[i] += 1
-                _push(ev, t + clock.deadline, _READY, i, token[i], 0)
-                finished = False
-            if not finished:
-                kind = _ARRIVAL  # try to mix at once, as on an arrival
+        if kind == _READY and status[i] == _SENDING and rnd[i] < (rounds if phase[i] == 0 else theta_rounds):
+            _send(ph, i, rnd[i], base + rnd[i], t, indptr, indices, push_sum, clock, episode, ev)
+            status[i] = _WAITING
+            token[i] += 1
+            _push(ev, t + clock.deadline, _READY, i, token[i], 0)
+            kind = _ARRIVAL  # try to mix at once, as on an arrival
         if status[i] == _WAITING:
             need = base + rnd[i] - clock.staleness
-            if kind == _ARRIVAL and need >= 0:
-                deg = indptr[i + 1] - indptr[i]
-                for s in range(deg):
-                    if heard[i, s] < need:
-                        need = -2
-                        break
-                if need == -2:
-                    continue
+            if kind == _ARRIVAL and need >= 0 and not _fresh(heard, i, indptr[i + 1] - indptr[i], need):
+                continue
             token[i] += 1
             pairing = rnd[i] if phase[i] == 0 else episode * theta_rounds + rnd[i]
             _mix_latest(ph, i, pairing, alg, indptr, indices, pos, push_sum, wbuf, nbr_buf, out)
             rnd[i] += 1
             if phase[i] == 0:
                 now = _estimate0(ph.x[i], push_sum)
-                finished = rnd[i] >= rounds or (clock.budget > 0 and t - started[i] >= clock.budget) or \
-                    (eps > 0 and abs(now - est_prev[i]) < eps)
+                finished = rnd[i] >= rounds or (clock.budget > 0 and t >= clock.budget) or \
+                    (eps > 0 and abs(now - est_prev[i]) < eps)  # every agreement starts at virtual time 0
                 est_prev[i] = now
             else:
                 finished = rnd[i] >= theta_rounds

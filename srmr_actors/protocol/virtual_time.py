@@ -56,27 +56,24 @@ def agree_in_virtual_time(cfg: RunConfig, episode: int, cores: dict[int, ModuleC
         elif a != token[i]:
             continue  # a deadline that a mix has overtaken
         ag = current[i]
-        if kind == _READY and status[i] == _SENDING:
-            finished = ag.round >= (cfg.theta_rounds if mixing[i] else cfg.rounds)
-            if not finished:
-                k = ag.wire_round
-                out = ag.outgoing()
-                for j in ag.nbrs:
-                    if counter_uniform(cfg.seed, LINK_LOSS, episode, i, j, k) >= cfg.agree_loss:
-                        u = counter_uniform(cfg.seed, LINK_DELAY, episode, i, j, k)
-                        push(t + sample_delay(*delay, u), _ARRIVAL, j, i, k, out)
-                status[i] = _WAITING
-                token[i] += 1
-                push(t + ROUND_DEADLINE_S, _READY, i, token[i], 0)
-                kind = _ARRIVAL  # try to mix at once, as on an arrival
+        if kind == _READY and status[i] == _SENDING and ag.round < (cfg.theta_rounds if mixing[i] else cfg.rounds):
+            k = ag.wire_round
+            out = ag.outgoing()
+            for j in ag.nbrs:
+                if counter_uniform(cfg.seed, LINK_LOSS, episode, i, j, k) >= cfg.agree_loss:
+                    u = counter_uniform(cfg.seed, LINK_DELAY, episode, i, j, k)
+                    push(t + sample_delay(*delay, u), _ARRIVAL, j, i, k, out)
+            status[i] = _WAITING
+            token[i] += 1
+            push(t + ROUND_DEADLINE_S, _READY, i, token[i], 0)
+            kind = _ARRIVAL  # try to mix at once, as on an arrival
         if status[i] == _WAITING:
             need = ag.wire_round - cfg.staleness
             if kind == _ARRIVAL and need >= 0 and not inbox[i].fresh(episode, ag.nbrs, need):
                 continue
             token[i] += 1
             ag.take_latest(inbox[i])
-            finished = ag.done(t)
-            if not finished:
+            if not ag.done(t):
                 status[i] = _SENDING
                 u = counter_uniform(cfg.seed, ROUND_TIME, episode, i, -1, ag.wire_round - 1)
                 push(t + sample_delay(*work, u), _READY, i, token[i], 0)
