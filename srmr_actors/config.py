@@ -286,6 +286,10 @@ class FixedDelay:
     seconds: float
 
     @property
+    def mean_s(self) -> float:
+        return self.seconds
+
+    @property
     def code(self) -> tuple[int, float, float]:
         return DELAY_FIXED, self.seconds, 0.0
 
@@ -302,6 +306,10 @@ class UniformDelay:
     high: float
 
     @property
+    def mean_s(self) -> float:
+        return (self.low + self.high) / 2
+
+    @property
     def code(self) -> tuple[int, float, float]:
         return DELAY_UNIFORM, self.low, self.high
 
@@ -315,6 +323,10 @@ class ExpDelay:
     """An exponentially distributed delay with the given mean (memoryless: heavy reordering)."""
 
     mean: float
+
+    @property
+    def mean_s(self) -> float:
+        return self.mean
 
     @property
     def code(self) -> tuple[int, float, float]:

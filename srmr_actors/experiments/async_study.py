@@ -14,12 +14,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
 
 from ..config import RunConfig, parse_delay
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
 from .figures import LinePanel, lines_png
-from .intervals import paired, t_quantile
+from .intervals import mean_interval, paired
 from .summaries import stuck_stats
 
 __all__ = ["EXPERIMENT"]
@@ -52,11 +51,6 @@ def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
         conds.append(Condition(_key(learner, name, loss, stale), _label(learner, spec, loss, stale), c,
                                tags={"learner": learner, "delay": spec, "loss": str(loss), "staleness": str(stale)}))
     return conds
-
-
-def _mean_delay_ms(spec: str) -> float:
-    d = parse_delay(spec)
-    return 1000 * {0: d.code[1], 1: (d.code[1] + d.code[2]) / 2, 2: d.code[1]}[d.code[0]]
 
 
 def _stuck_at(recs, steps: int) -> list[int]:
@@ -94,7 +88,7 @@ def _figure(conds: Sequence[Condition], final: dict, scale: Scale) -> tuple[Figu
     """Final reward against mean delay, one line per loss, 95 % interval bands; the control as a band."""
     lines = {}
     for loss in LOSSES:
-        pts = [(c, _mean_delay_ms(c.tags["delay"])) for c in conds if c.tags.get("learner") == "agree-all"
+        pts = [(c, 1000 * parse_delay(c.tags["delay"]).mean_s) for c in conds if c.tags.get("learner") == "agree-all"
                and c.tags.get("loss") == str(loss) and c.tags.get("staleness") == "2" and final[c.key]]
         if pts:
             lines[f"loss {loss:.0%}"] = _series([final[c.key] for c, _ in pts], [x for _, x in pts])
@@ -103,7 +97,7 @@ def _figure(conds: Sequence[Condition], final: dict, scale: Scale) -> tuple[Figu
         return ()
     xs = sorted({x for s in lines.values() for x in s[0]})
     if control:
-        m, h = _mean_half(list(control.values()))
+        m, h = mean_interval(list(control.values()))
         lines["synchronous control"] = (xs, [m] * len(xs), [h] * len(xs))
     png = lines_png([LinePanel("agree-all with theta mixing, staleness 2", "reward, last 1,000 episodes", lines,
                                xlabel="mean delay of an agreement message (ms, virtual time)", bands=True)],
@@ -112,14 +106,8 @@ def _figure(conds: Sequence[Condition], final: dict, scale: Scale) -> tuple[Figu
                    "t-interval bands over seeds; the synchronous control as a band", png),)
 
 
-def _mean_half(values: list[float]) -> tuple[float, float]:
-    x = np.asarray(values, dtype=np.float64)
-    half = t_quantile(x.size - 1) * float(x.std(ddof=1)) / np.sqrt(x.size) if x.size > 1 else 0.0
-    return float(x.mean()), half
-
-
 def _series(per_seed: list[dict], xs: list[float]):
-    ms, hs = zip(*(_mean_half(list(v.values())) for v in per_seed))
+    ms, hs = zip(*(mean_interval(list(v.values())) for v in per_seed))
     return list(xs), list(ms), list(hs)
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Paired", "paired", "t_quantile"]
+__all__ = ["Paired", "mean_interval", "paired", "t_quantile"]
 
 _T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
          2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
@@ -61,5 +61,12 @@ def paired(values: Mapping[int, float], control: Mapping[int, float]) -> Paired:
         return Paired(0, math.nan, math.nan, math.nan, c)
     if d.size == 1:
         return Paired(1, float(d[0]), math.nan, math.nan, c)
-    half = t_quantile(d.size - 1) * float(d.std(ddof=1)) / math.sqrt(d.size)
-    return Paired(int(d.size), float(d.mean()), float(d.mean() - half), float(d.mean() + half), c)
+    mean, half = mean_interval(d)
+    return Paired(int(d.size), mean, mean - half, mean + half, c)
+
+
+def mean_interval(values) -> tuple[float, float]:
+    """The mean and the half-width of its 95 % t-interval (0 for a single value)."""
+    x = np.asarray(values, dtype=np.float64)
+    half = t_quantile(x.size - 1) * float(x.std(ddof=1)) / math.sqrt(x.size) if x.size > 1 else 0.0
+    return float(x.mean()), half
