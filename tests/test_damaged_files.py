@@ -17,6 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import test_failures as failures
 
 from srmr_actors.actors.launcher import split_ids
 from srmr_actors.actors.resume import resume_point, save_world_checkpoint
@@ -36,12 +37,9 @@ def srmr(*args, timeout=240):
 
 
 def one_line_error(p: subprocess.CompletedProcess) -> str:
-    """The single error line of a failed command (warnings aside); fails the test otherwise."""
+    """The single error line of a command that failed (warnings aside); fails the test otherwise."""
     assert p.returncode not in (0, None), p.stdout + p.stderr
-    assert "Traceback" not in p.stderr, p.stderr
-    lines = [line for line in p.stderr.splitlines() if line.strip() and not line.startswith("warning:")]
-    assert len(lines) == 1, p.stderr
-    return lines[0]
+    return failures.one_line_error(p.stderr)
 
 
 def _episodes_done(out: Path) -> int:

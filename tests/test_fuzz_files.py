@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_damaged_files import stopped_run
+from test_damaged_files import one_line_error, stopped_run
 
 from srmr_actors.actors.launcher import split_ids
 from srmr_actors.actors.metrics import read_metrics, read_records
@@ -161,14 +161,6 @@ def test_a_damaged_file_reads_as_written_or_is_refused_in_one_line(originals, tm
                                    if isinstance(expected, tuple) else (expected,)))
 
 
-def _one_line_error(p: subprocess.CompletedProcess) -> str:
-    assert p.returncode not in (0, None), p.stdout + p.stderr
-    assert "Traceback" not in p.stderr, p.stderr
-    lines = [line for line in p.stderr.splitlines() if line.strip() and not line.startswith("warning:")]
-    assert len(lines) == 1, p.stderr
-    return lines[0]
-
-
 @pytest.mark.procs
 @pytest.mark.parametrize("kind, command", [
     ("policy", ["evaluate", "{file}", "--runs", "1"]),
@@ -190,5 +182,5 @@ def test_each_command_that_reads_a_damaged_file_says_one_line(originals, tmp_pat
     before = {str(p): p.read_bytes() for p in work.rglob("*") if p.is_file()}
     p = subprocess.run([*SRMR, *(a.format(file=target, dir=work) for a in command)], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
-    _one_line_error(p)
+    one_line_error(p)
     assert {str(p): p.read_bytes() for p in work.rglob("*") if p.is_file()} == before
