@@ -183,14 +183,17 @@ def test_a_second_command_on_a_directory_in_use_is_refused_and_changes_nothing(t
         while not (out / "checkpoint.npz").is_file() and time.monotonic() < deadline and first.poll() is None:
             time.sleep(0.5)
         assert (out / "checkpoint.npz").is_file()
-        names = sorted(p.name for p in out.iterdir())
+        def names():  # the running run's own half-written .tmp comes and goes; the files it keeps must stay
+            return sorted(p.name for p in out.iterdir() if not p.name.endswith(".tmp"))
+
+        before = names()
         for args in (["learn", "--episodes", "50", "--force", "--out", str(out)], ["learn", "--resume", str(out)]):
             p = srmr(*args)
             assert p.returncode == 2, p.stderr
             assert p.stderr.strip().splitlines()[-1] == (
                 f"srmr learn: error: {out}/ is being written by another srmr process; wait for it to end, "
                 "or choose another --out")
-        assert sorted(p.name for p in out.iterdir()) == names and first.poll() is None  # nothing emptied
+        assert names() == before and first.poll() is None  # nothing emptied
     finally:
         first.kill()
         first.communicate(timeout=30)
