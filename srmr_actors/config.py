@@ -15,7 +15,7 @@ from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 from world.observation import n_observations
 
 __all__ = ["RunConfig", "complete_stored", "same_setup", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS",
-           "IN_PROCESS_ACTIVATIONS", "MODES", "ALPHA_SCHEDULES", "ALGORITHMS", "MAX_MODULES",
+           "IN_PROCESS_ACTIVATIONS", "MODES", "MODULE_COUNTS", "ALPHA_SCHEDULES", "ALGORITHMS", "MAX_MODULES",
            "ACTOR_MAX_MODULES", "MAX_EPISODES", "MAX_STEPS", "MAX_ROUNDS", "MAX_ALPHA", "MAX_PROCS", "check_procs", "check_types",
            "Delay", "ExpDelay", "FixedDelay", "UniformDelay", "parse_delay"]
 
@@ -26,6 +26,10 @@ ACTIVATIONS = ("sequential", "snapshot", "free")
 IN_PROCESS_ACTIVATIONS = ACTIVATIONS[:2]
 """The turn models the in-process engine plays (free turns happen on wall-clock ticks: actors only)."""
 MODES = ("sync", "async")
+MODULE_COUNTS = ("given", "agreed")
+COUNT_KEEPING = ("metropolis", "pairwise")
+"""Agreement whose synchronous rounds keep the sum of the values (symmetric weights): the count shares
+of ``module_count = agreed`` sum to 1 in every episode, so each tends to 1/N."""
 ROUND_DEADLINE_S = 2.0
 """How long a module waits for its neighbours' values of a round before it mixes what it has
 (the actors' default round deadline, and async agreement's in virtual seconds)."""
@@ -127,6 +131,10 @@ class RunConfig:
     theta_rounds: int | None = None
     """theta mixing: agreement rounds M on theta after each update (agree-reward, agree-all); None: the
     learner's default (THETA_ROUNDS_DEFAULT for those two, 0 for the others)."""
+    module_count: str = "given"
+    """agree-all's N in its step alpha * R * N: given (the world service's live module count) or agreed
+    (each module's own estimate, by agreement on a one-hot count share carried between episodes;
+    docs/DESIGN.md §4)."""
     mode: str = "sync"
     """Agreement mode: sync (round barrier) or async."""
     staleness: int = 2
@@ -185,6 +193,13 @@ class RunConfig:
              f"theta rounds {self.theta_rounds}: theta mixing is for {' and '.join(AGREEING)}, "
              f"not {self.learner}")
         need(self.mode in MODES, f"mode {self.mode!r}: use sync or async")
+        need(self.module_count in MODULE_COUNTS,
+             f"module count {self.module_count!r}: use {' or '.join(MODULE_COUNTS)}")
+        need(self.module_count == "given" or (self.learner == "agree-all" and self.mode == "sync" and
+                                              self.agreement in COUNT_KEEPING and not self.agree_eps and
+                                              not self.agree_time),
+             f"module count agreed: built for agree-all with synchronous {' or '.join(COUNT_KEEPING)} agreement "
+             "running all its rounds (no epsilon stop or time budget), which keeps the sum of the count shares")
         need(0 <= self.staleness <= MAX_ROUNDS,
              f"staleness {self.staleness}: need 0 to {MAX_ROUNDS:,} rounds")
         need(self.agree_time >= 0, f"agree-time {self.agree_time}: need 0 or more seconds")

@@ -44,9 +44,11 @@ def small(**changes):
     dict(agreement="pairwise", theta_rounds=3),
     dict(activation="snapshot"),
     dict(activation="snapshot", prescreen=False, learner="local"),
+    dict(module_count="agreed", agreement="pairwise"),
 ], ids=["agree-all-metropolis-theta1", "agree-reward-neighbors-theta1", "local", "push-sum-1hop-theta1",
         "pairwise-noprescreen-theta1", "agree-all-no-theta-mixing", "pairwise-theta3", "snapshot-agree-all",
-        "snapshot-noprescreen-local"])
+        "snapshot-noprescreen-local",
+        "module-count-agreed-pairwise"])
 def test_actor_run_equals_in_process_learning(tmp_path, opts, changes):
     cfg = small(**changes)
     result = run_actors(cfg, opts, tmp_path)

@@ -10,6 +10,7 @@ import pytest
 
 from srmr_actors.config import RunConfig
 from srmr_actors.engine.blocks import train
+from srmr_actors.engine.checkpoint import load_state, save_state
 from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play
 from srmr_actors.protocol.virtual_time import agree_in_virtual_time
 from srmr_actors.streams import world_rng
@@ -84,6 +85,18 @@ def test_actor_protocol_with_theta_mixing_equals_engine(learner, alg, theta_roun
     assert not np.array_equal(engine, train(cfg.replace(theta_rounds=0)).theta)
 
 
+@pytest.mark.parametrize("alg, theta_rounds", [("metropolis", 1), ("pairwise", 0)])
+def test_agreed_module_count_of_the_protocol_equals_the_engines(alg, theta_rounds):
+    """The count shares ride in the agreement messages and carry over between episodes in both engines;
+    the step they scale differs from the given count's until the shares have converged."""
+    cfg = RunConfig(shape="4x3", episodes=12, steps=15, learner="agree-all", agreement=alg, rounds=4, seed=9,
+                    alpha=0.05, theta_rounds=theta_rounds, module_count="agreed")
+    engine = train(cfg)
+    np.testing.assert_array_equal(protocol_run(cfg), engine.theta)
+    assert not np.array_equal(engine.theta, train(cfg.replace(module_count="given")).theta)
+    assert engine.count_share.sum() == pytest.approx(1.0) and (engine.count_share > 0).all()
+
+
 @pytest.mark.parametrize("changes", [dict(), dict(prescreen=False), dict(learner="local", support="1hop")],
                          ids=["agree-all", "no-prescreen", "local-1hop"])
 def test_snapshot_turns_of_the_protocol_equal_the_engines(changes):
@@ -114,3 +127,23 @@ def test_async_agreement_in_virtual_time_equals_the_protocol_driven_by_events(ch
     np.testing.assert_array_equal(actors, engine)
     synchronous = train(cfg.replace(mode="sync", agree_delay="0", round_time="0", agree_loss=0.0)).theta
     assert not np.array_equal(engine, synchronous)  # asynchrony changed what was learned
+
+
+def test_agreed_module_counts_converge_to_the_live_count_and_resume_exactly(tmp_path):
+    """Each module's estimate 1 / share reaches N, also after growth adds modules holding no share;
+    a trial resumed from its checkpoint file carries the shares on."""
+    cfg = RunConfig(shape="4x3", episodes=400, steps=10, learner="agree-all", rounds=3, seed=4, alpha=0.05,
+                    module_count="agreed", growth="3x2:150")
+    ckpt = tmp_path / "checkpoint.npz"
+
+    def keep_first(state):
+        if not ckpt.exists():
+            save_state(ckpt, state)
+
+    whole = train(cfg, on_checkpoint=keep_first, checkpoint_every=152)  # 2 episodes after growth
+    np.testing.assert_allclose(1.0 / whole.count_share, cfg.n_modules, rtol=1e-9)
+    state = load_state(ckpt)
+    assert state.done == 152 and np.ptp(state.count) > 1e-3  # the newcomers' shares have not caught up
+    resumed = train(cfg, resume=state)
+    np.testing.assert_array_equal(resumed.theta, whole.theta)
+    np.testing.assert_array_equal(resumed.count_share, whole.count_share)

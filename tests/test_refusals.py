@@ -48,6 +48,22 @@ def test_a_non_finite_or_out_of_range_flag_is_one_line(tmp_path, command, flag, 
     assert said in refused(srmr(command, *TINY, flag, value, "--out", str(out)), out)
 
 
+@pytest.mark.parametrize("changes", [dict(agreement="push-sum"), dict(learner="agree-reward"), dict(mode="async"),
+                                     dict(agree_eps=0.01), dict(agreement="neighbors")])
+def test_an_agreed_module_count_without_sum_keeping_rounds_is_refused(changes):
+    """Only rounds that keep the shares' sum make each share tend to 1/N; elsewhere the estimate would drift."""
+    with pytest.raises(ValueError, match="module count agreed: built for agree-all with synchronous metropolis or "
+                                         "pairwise agreement"):
+        RunConfig(module_count="agreed", **changes)
+    RunConfig(module_count="agreed")  # the defaults take it
+
+
+def test_an_agreed_module_count_is_refused_in_one_line_on_the_command_line(tmp_path):
+    out = tmp_path / "r"
+    said = refused(srmr("learn", *TINY, "--module-count", "agreed", "--agreement", "push-sum", "--out", str(out)), out)
+    assert "module count agreed: built for agree-all" in said
+
+
 def test_a_config_file_with_inf_is_refused_like_the_flag(tmp_path):
     toml, stored, out = tmp_path / "c.toml", tmp_path / "config.json", tmp_path / "r"
     toml.write_text("alpha = inf\n")

@@ -69,7 +69,8 @@ def test_resume_without_a_checkpoint_is_one_line(tmp_path):
 
 
 RUN = ["--shape", "3x2", "--episodes", "400", "--steps", "6", "--learner", "agree-all", "--agreement", "metropolis",
-       "--rounds", "2", "--alpha", "0.05", "--seed", "3"]
+       "--rounds", "2", "--alpha", "0.05", "--seed", "3", "--module-count", "agreed"]
+"""With the module count agreed, the modules' count shares are resumed too (the run would differ without)."""
 
 
 def test_run_killed_whole_and_resumed_ends_with_the_uninterrupted_theta(tmp_path):

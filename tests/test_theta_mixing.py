@@ -27,7 +27,7 @@ def _mixed(theta, alg, rounds, first_round=0, dirty=None, frozen=None):
     frozen = np.zeros(n_obs, np.bool_) if frozen is None else frozen
     indptr, indices = neighbor_csr(LINE_AND_BLOCK)
     no_loss = np.zeros((0, len(LINE_AND_BLOCK)), np.bool_)
-    mix_theta(Policy(theta, expt, frozen, dirty), Graph(indptr, indices, LINE_AND_BLOCK),
+    mix_theta(Policy(theta, expt, frozen, dirty, np.zeros(len(theta))), Graph(indptr, indices, LINE_AND_BLOCK),
               Rounds(algorithm_code(alg), rounds, first_round, 0.0, no_loss))
     np.testing.assert_array_equal(expt, exp_table(theta))  # the decision cache follows theta
     return theta

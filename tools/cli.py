@@ -100,7 +100,8 @@ def _certs(args: argparse.Namespace) -> int:
 
 
 _NETWORK = ("listen", "router", "tls", "zenoh_config")
-_ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "mode", "staleness",
+_ACTOR_RUN = ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "module_count", "mode",
+              "staleness",
               "agree_time",
               "agree_eps", "activation", "alpha",
               "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "seed")
@@ -170,8 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("learn", help="learn in the in-process engine and write a results directory")
-    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "mode",
-                  "staleness", "agree_delay", "agree_loss", "round_time", "agree_time", "agree_eps", "activation", "alpha", "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "growth",
+    add_flags(p, ("shape", "episodes", "steps", "learner", "agreement", "rounds", "theta_rounds", "module_count",
+                  "mode", "staleness", "agree_delay", "agree_loss", "round_time", "agree_time", "agree_eps", "activation", "alpha", "alpha_schedule", "alpha_tau", "prescreen", "support", "support_rule", "growth",
                   "seed"), choices={"activation": IN_PROCESS_ACTIVATIONS})
     p.add_argument("--trials", type=int, default=1, help="independent trials, seeds seed..seed+N-1 (default: 1)")
     p.add_argument("--procs", type=int, default=None, help="processes for the trials (default: one per core)")

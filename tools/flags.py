@@ -13,6 +13,7 @@ from srmr_actors.config import (
     ALPHA_SCHEDULES,
     LEARNERS,
     MODES,
+    MODULE_COUNTS,
     THETA_ROUNDS_DEFAULT,
     RunConfig,
 )
@@ -47,6 +48,9 @@ _FLAGS: dict[str, dict] = {
     "rounds": dict(type=int, metavar="K", help="agreement rounds per episode"),
     "theta_rounds": dict(type=int, metavar="M", help="theta mixing: agreement rounds on theta after each update "
                          f"(agree-reward, agree-all; default: {THETA_ROUNDS_DEFAULT} for those, 0 for the others)"),
+    "module_count": dict(choices=MODULE_COUNTS, help="agree-all's N: given by the world service, or agreed by "
+                         "the modules (a one-hot count share averaged episode after episode; sync metropolis or "
+                         "pairwise)"),
     "mode": dict(choices=MODES, help="agreement mode"),
     "staleness": dict(type=int, metavar="S", help="async agreement: rounds a neighbour value may lag"),
     "agree_time": dict(type=float, metavar="S", help="agreement time budget in seconds (0: none)"),

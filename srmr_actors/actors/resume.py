@@ -85,6 +85,8 @@ def save_modules_checkpoint(out: Path, host, episode: int) -> None:
     buf = io.BytesIO()
     np.savez(buf, ids=np.array(ids), theta=np.array([host.actors[i].core.learner.theta for i in ids]),
              decisions=np.array([host.actors[i].core.learner.decisions for i in ids]),
+             **({} if host.cfg.module_count != "agreed" else
+                {"count_share": np.array([host.actors[i].core.count_share for i in ids])}),
              rngs=np.array(json.dumps({"modules": [host.actors[i].core.learner.rng.bit_generator.state for i in ids],
                                        "shim": None if host.shim is None else host.shim_rng.bit_generator.state})),
              config=np.array(host.cfg.to_json()))
@@ -114,6 +116,8 @@ class ModulesState:
     rngs: list[dict]
     shim: dict | None
     config: RunConfig | None
+    count_share: np.ndarray | None = None
+    """Each module's count share (``module_count`` agreed)."""
 
 
 def _valid_stream(state: object) -> dict:
@@ -149,6 +153,7 @@ def read_modules_checkpoint(path: Path, ids: list[int], n_obs: int) -> ModulesSt
             decisions = [int(d) for d in data["decisions"]]
             rngs = json.loads(str(data["rngs"]))
             config = RunConfig.from_dict(json.loads(str(data["config"]))) if "config" in data else None
+            share = np.array(data["count_share"], dtype=np.float64) if "count_share" in data else None
         if saved != ids:
             raise ValueError(f"it holds modules {saved}, this process hosts {ids}")
         if theta.shape != (len(ids), n_obs, N_ACTIONS) or len(decisions) != len(ids) or \
@@ -156,9 +161,11 @@ def read_modules_checkpoint(path: Path, ids: list[int], n_obs: int) -> ModulesSt
             raise ValueError(f"θ of shape {theta.shape} for {len(ids)} modules")
         if not np.isfinite(theta).all():
             raise ValueError("θ holds NaN or infinite values")
+        if share is not None and (share.shape != (len(ids),) or not ((share >= 0) & (share <= 1)).all()):
+            raise ValueError(f"count shares {share.tolist()[:4]} are not {len(ids)} numbers in [0, 1]")
         streams = [_valid_stream(s) for s in rngs["modules"]]
         shim = None if rngs["shim"] is None else _valid_stream(rngs["shim"])
-        return ModulesState(saved, theta, decisions, streams, shim, config)
+        return ModulesState(saved, theta, decisions, streams, shim, config, share)
     except Exception as exc:  # noqa: BLE001 - a damaged archive fails in any of numpy's and zipfile's ways
         raise ValueError(f"{path} is damaged ({_why(exc)})") from None
 
@@ -243,6 +250,10 @@ def restore_modules(host, path: Path, episode: int) -> None:
         lr.expt[:] = exp_table(lr.theta)
         lr.rng.bit_generator.state = state.rngs[k]
         lr.decisions = state.decisions[k]
+        if actor.core.count_share is not None:
+            if state.count_share is None:
+                raise ValueError(f"{path} holds no count shares, which this run (module count agreed) needs")
+            actor.core.count_share = float(state.count_share[k])
         actor.core.episode = episode
     if host.shim is not None and state.shim is not None:
         host.shim_rng.bit_generator.state = state.shim

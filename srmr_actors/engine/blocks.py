@@ -24,7 +24,7 @@ from world.lattice import rule_code, support_code
 
 from ..config import IN_PROCESS_ACTIVATIONS, RunConfig
 from ..learning.agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code, robust_push_sum_sync
-from ..learning.agreement_vector import REWARD, pack, vector_length
+from ..learning.agreement_vector import REWARD, count_index, module_count, pack, vector_length
 from ..learning.gaps import decide, exp_table, gaps_update, refresh_exp
 from ..streams import lost_messages, module_rng, world_rng
 from .checkpoint import TrainState
@@ -55,6 +55,8 @@ class TrainResult:
     """Rounds of reward/counter agreement run per episode (fewer than K when stopped at epsilon)."""
     final_pos: np.ndarray
     """(N, 2) module positions at the end of the last episode: the lattice its agreement ran on."""
+    count_share: np.ndarray | None = None
+    """``module_count`` agreed: each module's count share after the last episode (1 / its N estimate)."""
 
 
 class Board(NamedTuple):
@@ -74,12 +76,15 @@ class Board(NamedTuple):
 
 class Policy(NamedTuple):
     """The learners' tables: theta (G, O, 9), its exp cache, the rows GAPS must not change (O,), and
-    the rows some module has changed (O,): theta mixing runs over those, the others are equal everywhere."""
+    the rows some module has changed (O,): theta mixing runs over those, the others are equal everywhere;
+    and what else a module carries from episode to episode: its count share (N,) (``module_count``
+    agreed; zeros otherwise)."""
 
     theta: np.ndarray
     expt: np.ndarray
     frozen: np.ndarray
     dirty: np.ndarray
+    count: np.ndarray
 
 
 class Rules(NamedTuple):
@@ -104,6 +109,8 @@ class Learning(NamedTuple):
     theta_rounds: int
     clock: Clock
     """How async agreement runs in virtual time (``clock.asynchronous`` false: synchronous rounds)."""
+    counted: bool = False
+    """agree-all: N of its step is each module's agreed estimate, not the live count (``module_count``)."""
 
 
 class Draws(NamedTuple):
@@ -385,9 +392,10 @@ def _play(board, policy, rules, u_world, u_mod, counters, scratch):
 
 
 @njit(cache=True)
-def _agreement_vectors(learner, policy, counters, r):
+def _agreement_vectors(learner, policy, counters, r, counted):
     """Each module's agreement vector (its reward; agree-all: and its counter tables, packed on the
-    union of rows visited this episode, returned with it), marking the rows the updates will change."""
+    union of rows visited this episode, returned with it, and its count share if the modules agree on
+    the count), marking the rows the updates will change."""
     dirty = policy.dirty
     n_oa, e_oa, rows, n_rows = counters.n_oa, counters.e_oa, counters.rows, counters.n_rows
     n, n_obs = r.shape[0], dirty.shape[0]
@@ -409,9 +417,11 @@ def _agreement_vectors(learner, policy, counters, r):
             urows[nu] = o
             nu += 1
             dirty[o] = True
-    X = np.empty((n, vector_length(nu * N_ACTIONS, False)))
+    X = np.empty((n, vector_length(nu * N_ACTIONS, False, counted)))
     for i in range(n):
         pack(X[i], r[i], n_oa[i], e_oa[i], urows, nu)
+        if counted:
+            X[i, count_index(nu * N_ACTIONS)] = policy.count[i]
     return X, urows, nu
 
 
@@ -432,7 +442,7 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> t
     """The end-of-episode GAPS update of each learner (docs/DESIGN.md §3), then theta mixing if the run
     mixes; returns the reward agreement error and the agreement rounds run. ``hat`` is two (O, 9)
     buffers for the agreed counter tables; ``lost`` this episode's lost messages, K rounds then M."""
-    theta, expt, frozen, dirty = policy
+    theta, expt, frozen = policy.theta, policy.expt, policy.frozen
     n_oa, e_oa, visited, rows, n_rows = counters
     n = r.shape[0]
     mean_r = 0.0
@@ -448,15 +458,20 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> t
         return 0.0, 0
     indptr, indices = _csr_from_grid(board.grid, board.ox, board.oy, board.pos)
     graph = Graph(indptr, indices, board.pos)
-    X, urows, nu = _agreement_vectors(learning.learner, policy, counters, r)
+    X, urows, nu = _agreement_vectors(learning.learner, policy, counters, r, learning.counted)
     if learning.clock.asynchronous:
         agreed, rounds_run = _learn_async(learning, policy, X, urows, nu, alpha, graph, hat, episode, counters)
         return _max_error(agreed, mean_r), rounds_run
     used = np.zeros(1, dtype=np.int64)
     k = min(lost.shape[0], learning.rounds)
     est = _agree(X, graph, Rounds(learning.alg, learning.rounds, 0, learning.eps, lost[:k]), used)
+    c = count_index(nu * N_ACTIONS)
     for i in range(n):
-        agreed_update(learning.learner, policy, counters, i, est[i], alpha, n, urows, nu, hat)
+        n_i = float(n)
+        if learning.counted:
+            policy.count[i] = est[i, c]
+            n_i = module_count(est[i, c])
+        agreed_update(learning.learner, policy, counters, i, est[i], alpha, n_i, urows, nu, hat)
     m = learning.theta_rounds
     mix_theta(policy, graph, Rounds(learning.alg, m, episode * m, 0.0, lost[k:]))
     return _max_error(est, mean_r), used[0]
@@ -553,7 +568,8 @@ def train(
         raise ValueError(f"frozen rows mask has shape {frozen.shape}; need ({cfg.n_obs},)")
     stages = cfg.stages
     rules = Rules(cfg.prescreen, support_code(cfg.support), rule_code(cfg.support_rule), cfg.activation == "snapshot")
-    learning = Learning(learner, alg, cfg.rounds, cfg.agree_eps, cfg.theta_rounds, clock_of(cfg))
+    learning = Learning(learner, alg, cfg.rounds, cfg.agree_eps, cfg.theta_rounds, clock_of(cfg),
+                        cfg.module_count == "agreed")
     wrng = world_rng(cfg.seed)
     mrngs: list[np.random.Generator] = []
     theta = initial_theta(cfg, stages[0][0].n, theta0)
@@ -562,6 +578,8 @@ def train(
     counts = np.empty(cfg.episodes, dtype=np.int64)
     rounds_run = np.zeros(cfg.episodes, dtype=np.int64)
     dirty = np.zeros(cfg.n_obs, np.bool_)  # rows some module has changed: theta mixing runs over these
+    count = np.zeros(stages[0][0].n)
+    count[0] = 1.0  # module 0 starts with the whole count share
     done = 0
     if resume is not None:
         done = resume.done
@@ -575,6 +593,8 @@ def train(
             dirty[:] = resume.dirty
         if resume.agree_rounds is not None:
             rounds_run[:done] = resume.agree_rounds
+        if resume.count is not None:
+            count = resume.count.copy()
     stage_end = 0
     for shape, episodes in stages:
         n = shape.n
@@ -582,6 +602,7 @@ def train(
         if done >= stage_end:
             continue  # a stage a resumed trial has finished
         mrngs.extend(module_rng(cfg.seed, i) for i in range(len(mrngs), n))
+        count = np.concatenate([count, np.zeros(n - len(count))])  # newcomers hold no share yet
         if learner != CENTRALIZED and theta.shape[0] != n:
             theta = grow_theta(theta, n)
             dirty |= (theta != theta[:1]).any(axis=(0, 2))  # newcomers start from the mean: rows may differ
@@ -598,7 +619,7 @@ def train(
             u_mod = np.stack([mrngs[i].random((b, cfg.steps)) for i in range(n)], axis=-1)
             alphas = np.array([cfg.alpha_at(e) for e in range(done, done + b)])
             lost = np.stack([lost_messages(cfg, e, n) for e in range(done, done + b)])
-            run_block(board, Policy(theta, expt, frozen, dirty), rules, learning,
+            run_block(board, Policy(theta, expt, frozen, dirty, count), rules, learning,
                       Draws(alphas, u_world, u_mod, done, lost),
                       BlockOut(rewards[done:done + b], errors[done:done + b], rounds_run[done:done + b]))
             counts[done:done + b] = n
@@ -609,8 +630,10 @@ def train(
                     and done < cfg.episodes:
                 on_checkpoint(TrainState(cfg, done, theta, wrng.bit_generator.state,
                                          [r.bit_generator.state for r in mrngs], rewards, errors, counts,
-                                         dirty=dirty, agree_rounds=rounds_run))
-    return TrainResult(cfg, theta, rewards, errors, counts, rounds_run, board.pos.copy())
+                                         dirty=dirty, agree_rounds=rounds_run,
+                                         count=count if learning.counted else None))
+    return TrainResult(cfg, theta, rewards, errors, counts, rounds_run, board.pos.copy(),
+                       count.copy() if learning.counted else None)
 
 
 __all__ += ["run_block", "mix_theta", "initial_theta", "grow_theta", "EXACT", "check_in_process"]

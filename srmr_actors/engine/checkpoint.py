@@ -42,6 +42,8 @@ class TrainState:
     """Observation rows some module has changed (theta mixing runs over these)."""
     agree_rounds: np.ndarray | None = None
     """Agreement rounds run per episode so far."""
+    count: np.ndarray | None = None
+    """Each module's count share (``module_count`` agreed)."""
 
 
 def save_state(path: str | Path, state: TrainState) -> None:
@@ -52,7 +54,8 @@ def save_state(path: str | Path, state: TrainState) -> None:
              n_modules=state.n_modules[:state.done],
              **({} if state.frozen is None else {"frozen": np.asarray(state.frozen, np.bool_)}),
              **({} if state.dirty is None else {"dirty": np.asarray(state.dirty, np.bool_)}),
-             **({} if state.agree_rounds is None else {"agree_rounds": state.agree_rounds[:state.done]}))
+             **({} if state.agree_rounds is None else {"agree_rounds": state.agree_rounds[:state.done]}),
+             **({} if state.count is None else {"count": state.count}))
     write_atomic(path, buf.getvalue())
 
 
@@ -67,12 +70,14 @@ def load_state(path: str | Path) -> TrainState:
                                np.array(data["rewards"]), np.array(data["agree_error"]), np.array(data["n_modules"]),
                                np.array(data["frozen"]) if "frozen" in data else None,
                                np.array(data["dirty"]) if "dirty" in data else None,
-                               np.array(data["agree_rounds"]) if "agree_rounds" in data else None)
+                               np.array(data["agree_rounds"]) if "agree_rounds" in data else None,
+                               np.array(data["count"]) if "count" in data else None)
     except FileNotFoundError:
         raise ValueError(f"{path}: no checkpoint to resume from") from None
     except Exception as exc:  # a damaged archive in any of numpy's ways
         raise ValueError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
-    if not 0 < done <= cfg.episodes or len(state.rewards) != done or not np.isfinite(state.theta).all():
+    if not 0 < done <= cfg.episodes or len(state.rewards) != done or not np.isfinite(state.theta).all() or \
+            (cfg.module_count == "agreed") != (state.count is not None):
         raise ValueError(f"{path}: an inconsistent checkpoint (episode {done} of {cfg.episodes})")
     return state
 

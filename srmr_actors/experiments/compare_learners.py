@@ -2,17 +2,20 @@
 
 On 5x3 with pre-screened legal actions, in the in-process engine: centralized, local, agree-reward
 and agree-all with synchronous metropolis agreement (K = 10 rounds, and K = 30 to show the gap
-closing), then agree-all over Zenoh with asynchronous robust push-sum under exponential delays
-(2 module processes, a shorter run: the actor engine is slower). Mean ± s.e. over the trials.
+closing; with θ mixing, with the module count N given and agreed), then agree-all over Zenoh with asynchronous robust push-sum under exponential delays
+(2 module processes, a shorter run: the actor engine is slower). Mean ± s.e. over the trials, and
+each learner's paired difference to centralized by seed with its 95 % t-interval.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import asdict
 
 from ..config import AGREEING, RunConfig
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se, mean_se
 from .figures import CurvePanel, curves_png
+from .intervals import paired
 from .summaries import curve_runs, gait_reference, horizon_columns, stuck_stats
 
 __all__ = ["EXPERIMENT", "ZENOH_EPISODES", "ZENOH_DELAY", "NEIGHBORS_EPS", "NEIGHBORS_MAX_ROUNDS", "THETA_ROUNDS"]
@@ -43,6 +46,9 @@ def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
                        agree_all.replace(agreement="neighbors", agree_eps=NEIGHBORS_EPS, rounds=NEIGHBORS_MAX_ROUNDS)),
              Condition(f"agree-all-theta{THETA_ROUNDS}", f"agree-all (metropolis, K=10, θ mixing M={THETA_ROUNDS})",
                        agree_all.replace(theta_rounds=THETA_ROUNDS)),
+             Condition(f"agree-all-theta{THETA_ROUNDS}-n-agreed",
+                       f"agree-all (metropolis, K=10, θ mixing M={THETA_ROUNDS}, N agreed)",
+                       agree_all.replace(theta_rounds=THETA_ROUNDS, module_count="agreed")),
              Condition("agree-all-alpha3", "agree-all (metropolis, K=10, α/3: step-size control)",
                        agree_all.replace(alpha=agree_all.alpha / 3))]
     zenoh = agree_all.replace(agreement="push-sum", mode="async", episodes=min(scale.episodes, ZENOH_EPISODES))
@@ -56,6 +62,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
     gait, _ = gait_reference(conds[0].config, runs)
     horizons, head_h = horizon_columns(records, scale.steps, runs)
     central = mean_se([r.last_1000_mean for r in records[conds[0].key]])[0]
+    final = {c.key: {r.seed: r.last_1000_mean for r in records[c.key]} for c in conds}
     rows, summary = [], {"conditions": {}, "reference_gait": gait, "centralized_reward": central}
     curves = {}
     for c in conds:
@@ -64,24 +71,35 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
         tv = [v for r in recs if (v := r.at_training_horizon("policy_tv")) is not None]
         lam = [v for r in recs if (v := r.at_training_horizon("final_lambda2")) is not None]
         rounds = [r.agree_rounds_mean if r.agree_rounds_mean is not None else c.config.rounds for r in recs]
-        share = f"{100 * mean_se(reward)[0] / central:.0f} %" if recs and central > 0 else "—"
-        rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se(reward, 2, planned), share,
+        same_episodes = c.config.episodes == conds[0].config.episodes
+        diff = paired(final[c.key], final[conds[0].key]) if c is not conds[0] and same_episodes else None
+        ratio = diff.ratio if diff and diff.n > 1 else None
+        share = f"{ratio[0]:.0%} ({ratio[1]:.0%} to {ratio[2]:.0%})" if ratio else \
+            (f"{100 * mean_se(reward)[0] / central:.0f} %" if recs and central > 0 and same_episodes else "—")
+        rows.append((c.label, f"{c.config.episodes:,}", fmt_mean_se(reward, 2, planned),
+                     diff.words() if diff else ("(the reference)" if c is conds[0] else "—"), share,
                      fmt_mean_se([r.displacement_mean for r in recs], 2),
                      *(fmt_mean_se(h, 1) for h in horizons(recs)),
                      fmt_mean_se(tv, 3) if tv else "—", fmt_mean_se(lam, 3) if lam else "—",
                      fmt_mean_se(rounds, 1) if c.config.learner in AGREEING and recs else "—"))
         summary["conditions"][c.key] = {**stuck_stats(recs), "policy_tv": tv, "final_lambda2": lam,
                                         "agree_rounds": rounds,
-                                        "share_of_centralized": mean_se(reward)[0] / central if central else None}
+                                        "share_of_centralized": mean_se(reward)[0] / central if central else None,
+                                        "paired_to_centralized": asdict(diff) if diff else None}
         if recs:
             curves[c.label] = curve_runs(recs)
     table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, test displacement, "
                   f"stuck test runs out of {runs}, and how far apart the modules' policies are",
-                  ("learner", "episodes", "reward, last 1,000 episodes", "of centralized", "test displacement",
+                  ("learner", "episodes", "reward, last 1,000 episodes",
+                   "minus centralized, paired by seed (95 % t-interval)", "of centralized (95 % interval)",
+                   "test displacement",
                    *head_h, "policy distance between modules (TV)", "|λ2| of W, final lattice",
                    "agreement rounds per episode"),
                   tuple(rows), note=f"Mean ± s.e. over {counted(planned, 'planned trial')} per learner (seeds from the base "
-                                    f"seed; n= when fewer finished); reference gait {gait:.2f}. Policy distance: at "
+                                    f"seed; n= when fewer finished); reference gait {gait:.2f}. The paired difference "
+                                    "is over the seeds both learners finished, the share's interval is the "
+                                    "difference's over centralized's mean (its own spread left out); the Zenoh "
+                                    "run, shorter, is not paired. Policy distance: at "
                                     "each test decision, the total-variation distance between two modules' action "
                                     "distributions there, mean over module pairs and decisions (0: one policy). "
                                     "|λ2|: second eigenvalue modulus of the agreement matrix on the lattice the "

@@ -1,9 +1,11 @@
 """The vector a module agrees on (docs/DESIGN.md §4), laid out here once for every user::
 
-    [ r | N on the rows | E on the rows | w ]
+    [ r | N on the rows | E on the rows | c | w ]
 
 ``r`` the reward (estimate); the counter tables N and E on a list of observation rows, 9 entries a
-row, row after row; ``w``, the push-sum weight, last when push-sum runs. The in-process engine
+row, row after row; ``c``, with ``--module-count agreed`` only, the module's share of the count
+(one-hot at module 0 in the first episode, carried on between episodes, so it tends to 1/N);
+``w``, the push-sum weight, last when push-sum runs. The in-process engine
 packs only the rows some module visited this episode, an actor every row; the wire form
 (``protocol.inbox``) sends the non-zero table entries. Columns mix independently, so which rows
 are packed does not change the numbers of the others.
@@ -15,7 +17,7 @@ from numba import njit
 
 from world.actions import N_ACTIONS
 
-__all__ = ["REWARD", "WEIGHT", "pack", "table_blocks", "unpack", "vector_length"]
+__all__ = ["REWARD", "WEIGHT", "count_index", "module_count", "pack", "table_blocks", "unpack", "vector_length"]
 
 REWARD = 0
 """Index of the reward estimate."""
@@ -25,9 +27,23 @@ WEIGHT = -1
 
 
 @njit(cache=True)
-def vector_length(entries: int, push_sum: bool) -> int:
-    """Length of a vector whose tables hold ``entries`` entries each (rows x 9, or 0 for the reward alone)."""
-    return 1 + 2 * entries + (1 if push_sum else 0)
+def vector_length(entries: int, push_sum: bool, counted: bool = False) -> int:
+    """Length of a vector whose tables hold ``entries`` entries each (rows x 9, or 0 for the reward
+    alone), with the count share if ``counted``."""
+    return 1 + 2 * entries + (1 if counted else 0) + (1 if push_sum else 0)
+
+
+@njit(cache=True)
+def count_index(entries: int) -> int:
+    """Index of the count share ``c`` in a vector whose tables hold ``entries`` entries each."""
+    return 1 + 2 * entries
+
+
+@njit(cache=True)
+def module_count(c: float) -> float:
+    """The module count a module infers from its agreed count share: 1 / c; 1 while the share
+    has not reached it (c = 0: it can vouch for itself only)."""
+    return 1.0 / c if c > 0.0 else 1.0
 
 
 @njit(cache=True)

@@ -13,7 +13,7 @@ from world.actions import N_ACTIONS, bits_mask
 from ..config import RunConfig
 from ..streams import module_rng
 from .agreement import ALGORITHMS, PAIRWISE, PUSH_SUM, mix, mixing_weights, pairwise_partner
-from .agreement_vector import REWARD, WEIGHT, pack, table_blocks, vector_length
+from .agreement_vector import REWARD, WEIGHT, count_index, pack, table_blocks, vector_length
 from .gaps import agreed_step, decide, exp_table, gaps_update, refresh_exp
 
 __all__ = ["ModuleLearner", "AgreementState", "RobustPushSum", "episode_vector", "warm_up"]
@@ -87,15 +87,18 @@ class ModuleLearner:
         self._rows.clear()
 
 
-def episode_vector(r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None) -> np.ndarray:
+def episode_vector(r: float, n_oa: np.ndarray | None, e_oa: np.ndarray | None,
+                   count_share: float | None = None) -> np.ndarray:
     """What a module agrees on after an episode: its reward and, for agree-all, its counter tables on
-    every row (the layout of :mod:`.agreement_vector`)."""
+    every row and (``module_count`` agreed) its count share (the layout of :mod:`.agreement_vector`)."""
     n_rows = 0 if n_oa is None else n_oa.shape[0]
-    x = np.empty(vector_length(n_rows * N_ACTIONS, False))
+    x = np.empty(vector_length(n_rows * N_ACTIONS, False, count_share is not None))
     if n_oa is None:
         x[REWARD] = r
     else:
         pack(x, r, n_oa, e_oa, np.arange(n_rows), n_rows)
+    if count_share is not None:
+        x[count_index(n_rows * N_ACTIONS)] = count_share
     return x
 
 
@@ -132,8 +135,9 @@ class AgreementState:
             return self.x[:WEIGHT] / self.x[WEIGHT]
         return self.x
 
-    def agreed_update(self, learner: ModuleLearner, alpha: float, n: int, n_obs: int) -> float:
-        """Apply the learner's update from the agreed estimates; returns the agreed reward."""
+    def agreed_update(self, learner: ModuleLearner, alpha: float, n: float, n_obs: int) -> float:
+        """Apply the learner's update from the agreed estimates (agree-all's step scaled by the module
+        count ``n``); returns the agreed reward."""
         est = self.estimate()
         r_hat = float(est[REWARD])
         if not self.agrees_on_tables:

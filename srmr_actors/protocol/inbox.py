@@ -16,7 +16,7 @@ import numpy as np
 from world.actions import N_ACTIONS
 
 from ..config import RunConfig
-from ..learning.agreement_vector import REWARD, WEIGHT, table_blocks, vector_length
+from ..learning.agreement_vector import REWARD, WEIGHT, count_index, table_blocks, vector_length
 from .reject import Reject
 
 __all__ = ["AgreementInbox", "body_to_theta", "body_to_vector", "table_size", "theta_to_body", "vector_to_body"]
@@ -27,12 +27,16 @@ def table_size(cfg: RunConfig) -> int:
     return cfg.n_obs * N_ACTIONS if cfg.learner == "agree-all" else 0
 
 
-def vector_to_body(x: np.ndarray, deg: int, size: int, push_sum: bool) -> dict:
-    """Sparse wire form of an agreement vector whose tables hold ``size`` entries: only non-zero ones."""
+def vector_to_body(x: np.ndarray, deg: int, size: int, push_sum: bool, counted: bool = False) -> dict:
+    """Sparse wire form of an agreement vector whose tables hold ``size`` entries: only non-zero ones
+    (and the count share ``c`` if ``counted``)."""
     n_part, e_part = table_blocks(x, size)
     idx = np.nonzero((n_part != 0) | (e_part != 0))[0].astype(np.int32)
-    return {"deg": deg, "r": float(x[REWARD]), "w": float(x[WEIGHT]) if push_sum else 1.0, "idx": idx,
+    body = {"deg": deg, "r": float(x[REWARD]), "w": float(x[WEIGHT]) if push_sum else 1.0, "idx": idx,
             "n_val": n_part[idx], "e_val": e_part[idx], "size": size}
+    if counted:
+        body["c"] = float(x[count_index(size)])
+    return body
 
 
 def theta_to_body(x: np.ndarray, deg: int, push_sum: bool) -> dict:
@@ -52,10 +56,15 @@ def body_to_theta(body: dict, push_sum: bool) -> np.ndarray:
     return x
 
 
-def body_to_vector(body: dict, size: int, push_sum: bool) -> np.ndarray:
-    """The dense agreement vector of a wire body (the inverse of :func:`vector_to_body`)."""
-    x = np.zeros(vector_length(size, push_sum))
+def body_to_vector(body: dict, size: int, push_sum: bool, counted: bool = False) -> np.ndarray:
+    """The dense agreement vector of a wire body (the inverse of :func:`vector_to_body`); Reject a body
+    without the count share when the run agrees on the module count."""
+    x = np.zeros(vector_length(size, push_sum, counted))
     x[REWARD] = body["r"]
+    if counted:
+        if "c" not in body:
+            raise Reject("schema", "agree body lacks the count share c, which this run (module count agreed) needs")
+        x[count_index(size)] = body["c"]
     n_part, e_part = table_blocks(x, size)
     idx = np.asarray(body["idx"], dtype=np.int64)
     n_part[idx] = body["n_val"]
@@ -72,6 +81,7 @@ class AgreementInbox:
         self.size = table_size(cfg)
         self.theta_size = cfg.n_obs * N_ACTIONS
         self.push_sum = cfg.agreement == "push-sum"
+        self.counted = cfg.module_count == "agreed"
         self.rounds = cfg.rounds
         self.theta_rounds = cfg.theta_rounds
         self._store: dict[tuple[int, int], dict[int, np.ndarray]] = {}
@@ -91,7 +101,7 @@ class AgreementInbox:
         if k >= self.rounds + self.theta_rounds:
             raise Reject("range", f"round {k} >= {self.rounds} + {self.theta_rounds} theta rounds")
         self._store.setdefault((ep, src), {})[k] = body_to_theta(body, self.push_sum) if mixing \
-            else body_to_vector(body, self.size, self.push_sum)
+            else body_to_vector(body, self.size, self.push_sum, self.counted)
 
     def has_round(self, ep: int, k: int, nbrs: list[int]) -> bool:
         return all(k in self._store.get((ep, j), ()) for j in nbrs)

@@ -14,6 +14,7 @@ from world.actions import bits_mask
 
 from ..config import RunConfig
 from ..learning.agreement import algorithm_code
+from ..learning.agreement_vector import count_index, module_count
 from ..learning.learner import AgreementState, ModuleLearner, RobustPushSum, episode_vector
 from .inbox import AgreementInbox, table_size, theta_to_body, vector_to_body
 from .reject import Reject
@@ -89,10 +90,13 @@ class _Rounds:
 class Agreement(_Rounds):
     """One module's agreement after one episode on the reward (and the counter tables, agree-all)."""
 
-    def __init__(self, cfg: RunConfig, episode: int, body: dict, learner: ModuleLearner) -> None:
+    def __init__(self, cfg: RunConfig, episode: int, body: dict, learner: ModuleLearner,
+                 count_share: float | None = None) -> None:
         self.size = table_size(cfg)
+        self.counted = count_share is not None
         n_oa, e_oa = (learner.n_oa, learner.e_oa) if self.size else (None, None)
-        super().__init__(cfg, episode, body, episode_vector(float(body["r"]), n_oa, e_oa), n_oa is not None)
+        super().__init__(cfg, episode, body, episode_vector(float(body["r"]), n_oa, e_oa, count_share),
+                         n_oa is not None)
         self.estimates = [self.estimate]
         """The reward estimate before the first round and after each."""
 
@@ -100,8 +104,13 @@ class Agreement(_Rounds):
     def estimate(self) -> float:
         return float(self.state.estimate()[0])
 
+    @property
+    def count_share(self) -> float:
+        """The agreed count share (``module_count`` agreed)."""
+        return float(self.state.estimate()[count_index(self.size)])
+
     def _body(self, x: np.ndarray) -> dict:
-        return vector_to_body(x, len(self.nbrs), self.size, self.push_sum)
+        return vector_to_body(x, len(self.nbrs), self.size, self.push_sum, self.counted)
 
     def _next(self) -> None:
         super()._next()
@@ -151,6 +160,9 @@ class ModuleCore:
     def __init__(self, mid: int, cfg: RunConfig) -> None:
         self.mid, self.cfg = mid, cfg
         self.learner = ModuleLearner(mid, cfg)
+        self.count_share = (1.0 if mid == 0 else 0.0) if cfg.module_count == "agreed" else None
+        """``module_count`` agreed: this module's share of the count, carried from episode to episode
+        (module 0 starts with all of it; Metropolis and pairwise rounds keep the shares' sum, 1)."""
         self.episode = 0
         self._answered = (-1, -1)
 
@@ -175,7 +187,7 @@ class ModuleCore:
         which does not agree); Reject a reward whose positions do not fit its neighbour list."""
         if len(reward["pos"]) != 2 or len(reward["npos"]) != 2 * len(reward["nbrs"]):
             raise Reject("schema", "pos needs 2 entries and npos 2 per neighbour")
-        return Agreement(self.cfg, ep, reward, self.learner) if self.agrees else None
+        return Agreement(self.cfg, ep, reward, self.learner, self.count_share) if self.agrees else None
 
     @property
     def mixes(self) -> bool:
@@ -200,7 +212,11 @@ class ModuleCore:
             r_used = float(reward["r"])
             self.learner.update(alpha * r_used)
         else:
-            r_used = agreement.state.agreed_update(self.learner, alpha, int(reward["n"]), self.cfg.n_obs)
+            n = float(reward["n"])
+            if self.count_share is not None:
+                self.count_share = agreement.count_share
+                n = module_count(self.count_share)
+            r_used = agreement.state.agreed_update(self.learner, alpha, n, self.cfg.n_obs)
         if not self.mixes:
             self.episode = ep + 1
         return r_used

@@ -73,11 +73,13 @@ AGREE = Schema(
         "n_val": Field(F64_ARRAY),
         "e_val": Field(F64_ARRAY),
         "size": Field(int, lo=0),
+        "c": Field(float, optional=True),
     },
     same_length=(("idx", "n_val", "e_val"),),
 )
-"""One agreement round: sender degree, reward estimate, push-sum weight, and the sparse counter
-tables (flat indices of the non-zero entries of a table of ``size`` entries, with their values)."""
+"""One agreement round: sender degree, reward estimate, push-sum weight, the sparse counter tables
+(flat indices of the non-zero entries of a table of ``size`` entries, with their values) and, when
+the modules agree on their count, the sender's count share ``c``."""
 
 STATS = Schema({"r_used": Field(float), "rejects": Field(int, lo=0)}, extra=Field(float))
 """A module's episode summary: the reward its update used, its reject count, any extra floats."""
@@ -153,6 +155,8 @@ class WireBounds:
             self._within("n_val", body["n_val"], -self.theta_bound * g, self.theta_bound * g)
             return
         self._within("r", body["r"], -self.reward_bound * g, self.reward_bound * g)
+        if "c" in body:  # a convex combination of one-hot shares (Metropolis, pairwise)
+            self._within("c", body["c"], 0.0, 1.0)
         self._within("n_val", body["n_val"], 0.0, self.steps * g)
         self._within("e_val", body["e_val"], 0.0, self.steps * g)
 
