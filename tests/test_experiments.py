@@ -150,6 +150,12 @@ def test_a_retest_repeats_the_stored_test_at_the_training_horizon_and_adds_longe
     assert retest(plan, [SCALES["tiny"].steps, 30], procs=1) == 4
     again = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
     assert retest(again, [SCALES["tiny"].steps, 30], procs=1) == 0
+    stored = next((tmp_path / "local").glob("trial-000.T30.json"))
+    older = {k: v for k, v in json.loads(stored.read_text()).items() if k not in ("figures", "theta_gap")}
+    stored.write_text(json.dumps(older))  # a re-test kept before the theta figures: it runs again
+    assert retest(plan_experiment("compare-learners", out=tmp_path, scale="tiny"), [30], procs=1) == 1
+    again = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
+    assert again.done[("local", 0)].horizons[30].theta_gap > 0
     for k in keys:
         r = again.done[(k, 0)]
         same = r.horizons[r.config["steps"]]
@@ -410,9 +416,10 @@ def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_pat
     plan = plan_experiment("compare-learners", out=tmp_path, scale="tiny")
     keys = [c.key for c in plan.conditions]
     assert keys == ["centralized", "local", "agree-reward", "agree-all", "agree-all-k30", "agree-all-neighbors-eps",
-                    "agree-all-theta1", "agree-all-alpha3", "zenoh-async"]
+                    "agree-all-theta1", "agree-all-theta1-n-agreed", "agree-all-alpha3", "zenoh-async"]
     by = {c.key: c.config for c in plan.conditions}
     assert by["agree-all-theta1"] == by["agree-all"].replace(theta_rounds=1)
+    assert by["agree-all-theta1-n-agreed"] == by["agree-all-theta1"].replace(module_count="agreed")
     assert by["agree-all-alpha3"] == by["agree-all"].replace(alpha=by["agree-all"].alpha / 3)
     assert by["agree-all-neighbors-eps"].agreement == "neighbors" and by["agree-all-neighbors-eps"].agree_eps > 0
     assert all(by[k].theta_rounds == 0 for k in ("agree-reward", "agree-all", "agree-all-k30", "zenoh-async"))
@@ -423,7 +430,8 @@ def test_compare_learners_at_tiny_scale_learns_in_process_and_over_zenoh(tmp_pat
     assert (tmp_path / "zenoh-async" / "trial-000-run" / "world.json").is_file()  # it ran over Zenoh
     write_report(plan)
     md = (tmp_path / "report.md").read_text()
-    assert "Finished: 9 of 9 trials" in md and "agree-all over Zenoh" in md and "policy distance" in md
+    assert "Finished: 10 of 10 trials" in md and "agree-all over Zenoh" in md and "policy distance" in md
+    assert "minus centralized, paired by seed" in md and "(n = 1: no interval)" in md  # one seed: no interval
     assert (tmp_path / "compare-learners.png").read_bytes()[:4] == b"\x89PNG"
 
 

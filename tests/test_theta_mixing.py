@@ -96,13 +96,19 @@ def test_one_episode_then_m_rounds_is_w_to_the_m_over_the_final_lattice():
 
 
 def test_theta_mixing_pulls_the_policies_together():
-    """Between-module total-variation distance at test: no mixing > one round > four rounds > exact (0)."""
+    """Between-module total-variation distance at test, and the gap and spread of the tables themselves:
+    no mixing > one round > four rounds > exact (0)."""
     cfg = RunConfig(episodes=400, learner="agree-all", rounds=3, theta_rounds=0, seed=2)
-    tv = [evaluate_policy(train(cfg.replace(theta_rounds=m)).theta, cfg, runs=3, seed=9).policy_tv for m in (0, 1, 4)]
-    assert tv[0] > tv[1] > tv[2] > 0
+    tests = [evaluate_policy(train(cfg.replace(theta_rounds=m)).theta, cfg, runs=3, seed=9) for m in (0, 1, 4)]
+    for figure in ("policy_tv", "theta_gap", "theta_spread"):  # in action probabilities and in theta
+        values = [getattr(t, figure) for t in tests]
+        assert values[0] > values[1] > values[2] > 0, figure
+    assert all(0 < t.deterministic < 1 for t in tests)
     exact = train(cfg.replace(agreement="exact", theta_rounds=1)).theta
-    assert evaluate_policy(exact, cfg, runs=3, seed=9).policy_tv == 0
-    assert np.isnan(evaluate_policy(exact[:1], cfg, runs=1, seed=9).policy_tv)  # one shared table
+    mean = evaluate_policy(exact, cfg, runs=3, seed=9)
+    assert mean.policy_tv == 0 and mean.theta_gap == 0 and mean.theta_spread < 1e-12  # the mean rounds
+    shared = evaluate_policy(exact[:1], cfg, runs=1, seed=9)  # one shared table
+    assert np.isnan(shared.policy_tv) and np.isnan(shared.theta_gap) and 0 < shared.deterministic < 1
 
 
 def test_theta_rounds_default_by_learner_and_stored_configs_without_the_field_read_zero():

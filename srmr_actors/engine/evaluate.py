@@ -16,7 +16,10 @@ from ..learning.agreement import second_eigenvalue
 from ..learning.gaps import decide, exp_table
 from ..streams import module_rng, world_rng
 
-__all__ = ["Evaluation", "evaluate_policy", "evaluate_gait", "policy_chooser"]
+__all__ = ["Evaluation", "evaluate_policy", "evaluate_gait", "policy_chooser", "theta_agreement", "DETERMINISTIC"]
+
+DETERMINISTIC = 0.99
+"""The probability of its likeliest action above which a decision counts as deterministic."""
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,15 @@ class Evaluation:
     final_lambda2: float = float("nan")
     """|lambda_2| of the agreement matrix on the lattice each run ends in, mean over the runs (the
     matrix an agreeing learner mixes with after such an episode; nan for learners that do not agree)."""
+    deterministic: float = float("nan")
+    """Share of the test decisions at which the deciding module put at least DETERMINISTIC on one action:
+    where it does, two policies far apart in theta can still be close in TV."""
+    theta_gap: float = float("nan")
+    """Agreement measured on theta itself: the largest |theta_i - theta_j| over module pairs and entries
+    (nan for one shared table)."""
+    theta_spread: float = float("nan")
+    """... and the largest relative distance of a module's table from the mean table,
+    ||theta_i - mean theta|| / ||mean theta|| (Frobenius norms; nan for one shared table)."""
 
     @property
     def mean(self) -> float:
@@ -52,11 +64,12 @@ class Evaluation:
 
 
 def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Generator],
-                   spread: list[float] | None = None) -> Callable:
+                   spread: list[float] | None = None, top: list[float] | None = None) -> Callable:
     """Sample as learned: module i uses its own row table (or the shared one) and its own stream.
 
     With ``spread``, every decision also appends the mean pairwise total-variation distance between
-    the modules' action distributions at that observation and mask (per-module tables only)."""
+    the modules' action distributions at that observation and mask (per-module tables only); with
+    ``top``, the deciding module's probability of its likeliest action."""
     expt = exp_table(theta)
     probs = np.empty(N_ACTIONS)
     all_legal = np.ones(N_ACTIONS, dtype=np.bool_)
@@ -70,13 +83,29 @@ def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Gene
             p = np.exp(logits - logits.max(axis=1, keepdims=True))
             p /= p.sum(axis=1, keepdims=True)
             spread.append(float(0.5 * np.abs(p[pairs[0]] - p[pairs[1]]).sum(axis=1).mean()))
-        return int(decide(theta, expt, g, obs, used, rngs[i].random(), probs))
+        a = int(decide(theta, expt, g, obs, used, rngs[i].random(), probs))
+        if top is not None:
+            top.append(float(probs.max()))
+        return a
 
     return choose
 
 
+def theta_agreement(theta: np.ndarray) -> tuple[float, float]:
+    """(largest |theta_i - theta_j| over module pairs and entries, largest ||theta_i - mean|| / ||mean||);
+    nan for one shared table."""
+    if theta.shape[0] == 1:
+        return float("nan"), float("nan")
+    mean = theta.mean(axis=0)
+    gap = float((theta.max(axis=0) - theta.min(axis=0)).max())
+    norm = float(np.linalg.norm(mean))
+    spread = float(np.linalg.norm(theta - mean, axis=(1, 2)).max() / norm) if norm > 0 else float("nan")
+    return gap, spread
+
+
 def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int,
-          spread: list[float] | None = None) -> Evaluation:
+          spread: list[float] | None = None, top: list[float] | None = None,
+          theta: np.ndarray | None = None) -> Evaluation:
     disp, stuck, lam = [], [], []
     last = None
     wrng = world_rng(seed)
@@ -89,8 +118,10 @@ def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps
         stuck.append(steps > STUCK_WINDOW and last.stuck)  # shorter runs have no last-10-steps window
         if cfg.learner in AGREEING:
             lam.append(second_eigenvalue(cfg.agreement, last.frames[-1]))
+    gap, rel = theta_agreement(theta) if theta is not None else (float("nan"), float("nan"))
     return Evaluation(np.array(disp), np.array(stuck), last, float(np.mean(spread)) if spread else float("nan"),
-                      float(np.mean(lam)) if lam else float("nan"))
+                      float(np.mean(lam)) if lam else float("nan"),
+                      float(np.mean(np.array(top) >= DETERMINISTIC)) if top else float("nan"), gap, rel)
 
 
 def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps: int | None = None,
@@ -100,8 +131,9 @@ def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps:
     if theta.shape[0] not in (1, shape.n):
         raise ValueError(f"policy has {theta.shape[0]} tables; shape {shape.name} has {shape.n} modules")
     spread: list[float] = []
-    return _runs(shape, cfg, lambda rngs: policy_chooser(theta, cfg.prescreen, rngs, spread), runs,
-                 steps or cfg.steps, seed, spread)
+    top: list[float] = []
+    return _runs(shape, cfg, lambda rngs: policy_chooser(theta, cfg.prescreen, rngs, spread, top), runs,
+                 steps or cfg.steps, seed, spread, top, theta)
 
 
 def evaluate_gait(cfg: RunConfig, *, runs: int = 10, steps: int | None = None, seed: int = 0,

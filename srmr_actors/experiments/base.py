@@ -16,6 +16,7 @@ import numpy as np
 from ..config import RunConfig
 
 __all__ = [
+    "FIGURES",
     "RECORD_VERSION",
     "SCALES",
     "TEST_SEED_OFFSET",
@@ -38,6 +39,9 @@ __all__ = [
 TEST_SEED_OFFSET = 1_000_000
 #: version of the per-trial JSON record; a record of another version is run again
 RECORD_VERSION = 1
+#: the test figures a record or re-test holds: 1 up to the policy distance and |lambda_2|, 2 with the
+#: share of deterministic decisions and the theta gap and spread (``srmr experiment --retest T`` adds them)
+FIGURES = 2
 _KEY = re.compile(r"^[a-z0-9][a-z0-9.+-]*$")
 
 
@@ -149,6 +153,14 @@ class Retest:
     """Between-module policy distance over the test decisions (``Evaluation.policy_tv``; None: one table)."""
     final_lambda2: float | None = None
     """|lambda_2| of the agreement matrix on the test runs' final lattices (``Evaluation.final_lambda2``)."""
+    deterministic: float | None = None
+    """Share of deterministic test decisions (``Evaluation.deterministic``)."""
+    theta_gap: float | None = None
+    """Largest |theta_i - theta_j| (``Evaluation.theta_gap``; None: one table)."""
+    theta_spread: float | None = None
+    """Largest relative distance of a table from the mean (``Evaluation.theta_spread``; None: one table)."""
+    figures: int = 1
+    """Which test figures it holds (FIGURES when it has every one a test gives now)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -196,6 +208,14 @@ class TrialRecord:
     final_lambda2: float | None = None
     """|lambda_2| of the agreement matrix on the test runs' final lattices (None: no agreement, or
     before it was kept — a re-test at the training horizon then gives it)."""
+    deterministic: float | None = None
+    """Share of deterministic test decisions (None before it was kept, as for the next two)."""
+    theta_gap: float | None = None
+    """Largest |theta_i - theta_j| over module pairs and entries (None: one shared table)."""
+    theta_spread: float | None = None
+    """Largest ||theta_i - mean theta|| / ||mean theta|| (None: one shared table)."""
+    figures: int = 1
+    """Which test figures it holds (FIGURES when it has every one a test gives now)."""
     horizons: Mapping[int, Retest] = field(default_factory=dict, compare=False)
     """Re-tests of the stored policy at other horizons T (read from their own files, never written here)."""
 
@@ -204,8 +224,8 @@ class TrialRecord:
         return int(self.config["seed"])
 
     def at_training_horizon(self, name: str) -> float | None:
-        """A test figure kept later than this record (``policy_tv``, ``final_lambda2``): from the record,
-        else from its re-test at the training horizon, else None."""
+        """A test figure kept later than this record (``policy_tv``, ``final_lambda2``, ...): from the
+        record, else from its re-test at the training horizon, else None."""
         if getattr(self, name) is not None:
             return getattr(self, name)
         again = self.horizons.get(int(self.config["steps"]))

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import asdict
 
 from ..config import AGREEING, RunConfig
+from ..engine.evaluate import DETERMINISTIC
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se, mean_se
 from .figures import CurvePanel, curves_png
 from .intervals import paired
@@ -57,19 +58,29 @@ def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
     return conds
 
 
+def _figure(recs, name: str, digits: int | None, scale: float = 1.0) -> str:
+    """A test figure's mean ± s.e. over the records that hold it ('—' if none does); ``digits`` None:
+    three significant digits, for figures that span orders of magnitude."""
+    values = [v * scale for r in recs if (v := r.at_training_horizon(name)) is not None]
+    if not values:
+        return "—"
+    if digits is None:
+        mean, se = mean_se(values)
+        return f"{mean:.3g} ± {se:.2g}"
+    return fmt_mean_se(values, digits)
+
+
 def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: int) -> Report:
     runs = scale.test_runs
     gait, _ = gait_reference(conds[0].config, runs)
     horizons, head_h = horizon_columns(records, scale.steps, runs)
     central = mean_se([r.last_1000_mean for r in records[conds[0].key]])[0]
     final = {c.key: {r.seed: r.last_1000_mean for r in records[c.key]} for c in conds}
-    rows, summary = [], {"conditions": {}, "reference_gait": gait, "centralized_reward": central}
+    rows, spread_rows, summary = [], [], {"conditions": {}, "reference_gait": gait, "centralized_reward": central}
     curves = {}
     for c in conds:
         recs = records[c.key]
         reward = [r.last_1000_mean for r in recs]
-        tv = [v for r in recs if (v := r.at_training_horizon("policy_tv")) is not None]
-        lam = [v for r in recs if (v := r.at_training_horizon("final_lambda2")) is not None]
         rounds = [r.agree_rounds_mean if r.agree_rounds_mean is not None else c.config.rounds for r in recs]
         same_episodes = c.config.episodes == conds[0].config.episodes
         diff = paired(final[c.key], final[conds[0].key]) if c is not conds[0] and same_episodes else None
@@ -80,37 +91,50 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                      diff.words() if diff else ("(the reference)" if c is conds[0] else "—"), share,
                      fmt_mean_se([r.displacement_mean for r in recs], 2),
                      *(fmt_mean_se(h, 1) for h in horizons(recs)),
-                     fmt_mean_se(tv, 3) if tv else "—", fmt_mean_se(lam, 3) if lam else "—",
                      fmt_mean_se(rounds, 1) if c.config.learner in AGREEING and recs else "—"))
-        summary["conditions"][c.key] = {**stuck_stats(recs), "policy_tv": tv, "final_lambda2": lam,
-                                        "agree_rounds": rounds,
+        spread_rows.append((c.label, _figure(recs, "policy_tv", None), _figure(recs, "deterministic", 1, 100),
+                            _figure(recs, "theta_gap", None), _figure(recs, "theta_spread", None),
+                            _figure(recs, "final_lambda2", 3)))
+        figures = ("policy_tv", "final_lambda2", "deterministic", "theta_gap", "theta_spread")
+        summary["conditions"][c.key] = {**stuck_stats(recs), "agree_rounds": rounds,
+                                        **{f: [v for r in recs if (v := r.at_training_horizon(f)) is not None]
+                                           for f in figures},
                                         "share_of_centralized": mean_se(reward)[0] / central if central else None,
                                         "paired_to_centralized": asdict(diff) if diff else None}
         if recs:
             curves[c.label] = curve_runs(recs)
-    table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, test displacement, "
-                  f"stuck test runs out of {runs}, and how far apart the modules' policies are",
+    table = Table("compare-learners", "Learners on 5x3 (pre-screened): learning reward at the end, against "
+                  f"centralized, test displacement and stuck test runs out of {runs}",
                   ("learner", "episodes", "reward, last 1,000 episodes",
                    "minus centralized, paired by seed (95 % t-interval)", "of centralized (95 % interval)",
-                   "test displacement",
-                   *head_h, "policy distance between modules (TV)", "|λ2| of W, final lattice",
-                   "agreement rounds per episode"),
+                   "test displacement", *head_h, "agreement rounds per episode"),
                   tuple(rows), note=f"Mean ± s.e. over {counted(planned, 'planned trial')} per learner (seeds from the base "
                                     f"seed; n= when fewer finished); reference gait {gait:.2f}. The paired difference "
                                     "is over the seeds both learners finished, the share's interval is the "
-                                    "difference's over centralized's mean (its own spread left out); the Zenoh "
-                                    "run, shorter, is not paired. Policy distance: at "
-                                    "each test decision, the total-variation distance between two modules' action "
-                                    "distributions there, mean over module pairs and decisions (0: one policy). "
-                                    "|λ2|: second eigenvalue modulus of the agreement matrix on the lattice the "
-                                    "test runs end in (the rate at which a round shrinks disagreement there). "
-                                    "The Zenoh run is shorter: the actor engine plays every turn as a message "
-                                    "exchange.")
+                                    "difference's over centralized's mean (its own spread left out). The Zenoh "
+                                    "run is shorter (the actor engine plays every turn as a message exchange), "
+                                    "so it is not paired.")
+    spread = Table("compare-learners-agreement", "How far apart the modules' policies end, in action "
+                   "probabilities and in θ",
+                   ("learner", "policy distance between modules (TV)",
+                    f"deterministic test decisions (p ≥ {DETERMINISTIC:g}), %", "largest |θ_i − θ_j|",
+                    "largest ‖θ_i − θ̄‖ / ‖θ̄‖", "|λ2| of W, final lattice"),
+                   tuple(spread_rows),
+                   note="Mean ± s.e. over the trials. Policy distance: at each test decision, the "
+                        "total-variation distance between two modules' action distributions there, mean over "
+                        "module pairs and decisions (0: one policy). Deterministic: the share of test decisions "
+                        f"at which the deciding module put at least {DETERMINISTIC:g} on one action — where "
+                        "policies are near-deterministic, tables far apart in θ still give a small TV. "
+                        "|θ_i − θ_j|: over all module pairs (so over neighbours too) and entries of the final "
+                        "tables; ‖θ_i − θ̄‖ / ‖θ̄‖: the largest relative distance of a module's table from the "
+                        "mean table (Frobenius norms). |λ2|: second eigenvalue modulus of the agreement matrix "
+                        "on the lattice the test runs end in (the rate at which a round shrinks disagreement "
+                        "there).")
     fig = Figure("compare-learners", "Learning curves, mean ± s.e. over trials",
                  curves_png([CurvePanel("5x3, pre-screened", curves, reference=gait)],
                             title=f"compare-learners: {scale.episodes:,} episodes in-process, "
                                   f"{min(scale.episodes, ZENOH_EPISODES)} over Zenoh"))
-    return Report((table,), (fig,), summary)
+    return Report((table, spread), (fig,), summary)
 
 
 EXPERIMENT = Experiment("compare-learners", "Centralized, local and agreement-based GAPS",

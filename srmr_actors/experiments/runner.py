@@ -39,6 +39,7 @@ from ..files import write_atomic, write_csv, write_json
 from ..policy import load_policy, save_policy
 from ..provenance import code_version
 from .base import (
+    FIGURES,
     RECORD_VERSION,
     SCALES,
     TEST_SEED_OFFSET,
@@ -225,7 +226,9 @@ def _test_fields(test: Evaluation) -> dict:
     agreement, as None)."""
     return {"n_stuck": test.n_stuck, "stuck": [bool(s) for s in test.stuck],
             "displacement": [float(d) for d in test.displacement], "displacement_mean": test.mean,
-            "policy_tv": _finite_or_none(test.policy_tv), "final_lambda2": _finite_or_none(test.final_lambda2)}
+            "policy_tv": _finite_or_none(test.policy_tv), "final_lambda2": _finite_or_none(test.final_lambda2),
+            "deterministic": _finite_or_none(test.deterministic), "theta_gap": _finite_or_none(test.theta_gap),
+            "theta_spread": _finite_or_none(test.theta_spread), "figures": FIGURES}
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -259,7 +262,7 @@ def retest(plan: Plan, horizons: list[int], *, procs: int | None = None,
     if any(t < 1 for t in horizons):
         raise ValueError(f"retest horizons {horizons}: need positive step counts")
     todo = [(t, str(plan.out), steps) for t in plan.trials if (t.condition.key, t.index) in plan.done
-            for steps in horizons if steps not in plan.done[(t.condition.key, t.index)].horizons]
+            for steps in horizons if _needs_test(plan.done[(t.condition.key, t.index)], steps)]
     notify = progress or (lambda n: None)
     procs = max(1, min(procs or os.cpu_count() or 1, len(todo) or 1))
     if procs == 1:
@@ -268,6 +271,12 @@ def retest(plan: Plan, horizons: list[int], *, procs: int | None = None,
     elif todo:
         pool_map(_retest_one, todo, procs=procs, progress=notify, on_result=lambda r: None)
     return len(todo)
+
+
+def _needs_test(record: TrialRecord, steps: int) -> bool:
+    """No re-test at this horizon yet, or one kept before the test figures it would give now."""
+    again = record.horizons.get(steps)
+    return again is None or again.figures < FIGURES
 
 
 def _on_actors(trial: Trial) -> bool:
