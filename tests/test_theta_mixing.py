@@ -15,6 +15,7 @@ from srmr_actors.learning.agreement import (
 )
 from srmr_actors.learning.gaps import exp_table
 from world import shape_from_spec
+from world.episode import is_stuck
 
 LINE_AND_BLOCK = np.array([(0, 0), (1, 0), (2, 0), (3, 0), (0, 1), (1, 1), (2, 1), (1, 2)], dtype=np.int64)
 
@@ -174,3 +175,16 @@ def test_second_eigenvalue_is_the_rate_of_the_matrix_on_the_lattice_given():
     line = np.array([(x, 0) for x in range(15)])  # a longer graph mixes more slowly
     assert second_eigenvalue("metropolis", line) > 0.97
     assert np.isnan(second_eigenvalue("pairwise", flat)) and second_eigenvalue("exact", flat) < 1e-12
+
+
+def test_a_test_follows_each_run_past_half_its_horizon():
+    """The midway figures of a test: which runs were stuck at T // 2 by each window that fits, and how far
+    each then moved; read off the last run's own centre-of-mass track."""
+    cfg = RunConfig(episodes=300, learner="agree-all", rounds=3, seed=2, alpha=0.05)
+    test = evaluate_policy(train(cfg).theta, cfg, runs=4, steps=120, seed=9)
+    assert sorted(test.midway) == [10, 50] and all(len(v) == 4 for v in test.midway.values())
+    com = test.last.com_x
+    assert test.midway[10][-1] == is_stuck(com[:61], 10) and test.midway[50][-1] == is_stuck(com[:61], 50)
+    assert test.after_midway[-1] == com[-1] - com[60]
+    assert not np.all(test.after_midway == test.after_midway[0])  # each run its own track
+    assert evaluate_policy(train(cfg).theta, cfg, runs=1, steps=20, seed=9).midway is None  # no window fits

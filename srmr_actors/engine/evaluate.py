@@ -9,17 +9,20 @@ import numpy as np
 
 from world import Lattice, Shape, reference_action, rollout
 from world.actions import N_ACTIONS
-from world.episode import STUCK_WINDOW, Rollout
+from world.episode import STUCK_WINDOW, Rollout, is_stuck
 
 from ..config import AGREEING, RunConfig
 from ..learning.agreement import second_eigenvalue
 from ..learning.gaps import decide, exp_table
 from ..streams import module_rng, world_rng
 
-__all__ = ["Evaluation", "evaluate_policy", "evaluate_gait", "policy_chooser", "theta_agreement", "DETERMINISTIC"]
+__all__ = ["Evaluation", "evaluate_policy", "evaluate_gait", "policy_chooser", "theta_agreement", "DETERMINISTIC",
+           "MIDWAY_WINDOWS"]
 
 DETERMINISTIC = 0.99
 """The probability of its likeliest action above which a decision counts as deterministic."""
+MIDWAY_WINDOWS = (10, 50, 100, 200)
+"""Windows of the stuck test checked at half the horizon, against what the run did after it."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,11 @@ class Evaluation:
     theta_spread: float = float("nan")
     """... and the largest relative distance of a module's table from the mean table,
     ||theta_i - mean theta|| / ||mean theta|| (Frobenius norms; nan for one shared table)."""
+    midway: dict[int, np.ndarray] | None = None
+    """Whether "stuck" means stuck: per window W of MIDWAY_WINDOWS that fits, which runs were stuck at
+    T // 2 by that window (no eastward progress over the W steps before it) ..."""
+    after_midway: np.ndarray | None = None
+    """... and how far each run's centre of mass moved east from T // 2 to T."""
 
     @property
     def mean(self) -> float:
@@ -106,7 +114,7 @@ def theta_agreement(theta: np.ndarray) -> tuple[float, float]:
 def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int,
           spread: list[float] | None = None, top: list[float] | None = None,
           theta: np.ndarray | None = None) -> Evaluation:
-    disp, stuck, lam = [], [], []
+    disp, stuck, lam, coms = [], [], [], []
     last = None
     wrng = world_rng(seed)
     rngs = [module_rng(seed, i) for i in range(shape.n)]
@@ -116,12 +124,17 @@ def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps
         last = rollout(lattice, choose, steps, wrng)
         disp.append(last.reward)
         stuck.append(steps > STUCK_WINDOW and last.stuck)  # shorter runs have no last-10-steps window
+        coms.append(last.com_x)
         if cfg.learner in AGREEING:
             lam.append(second_eigenvalue(cfg.agreement, last.frames[-1]))
     gap, rel = theta_agreement(theta) if theta is not None else (float("nan"), float("nan"))
+    mid = steps // 2
+    midway = {w: np.array([is_stuck(c[:mid + 1], w) for c in coms]) for w in MIDWAY_WINDOWS if mid > w}
+    moved = np.array([c[-1] - c[mid] for c in coms]) if midway else None
     return Evaluation(np.array(disp), np.array(stuck), last, float(np.mean(spread)) if spread else float("nan"),
                       float(np.mean(lam)) if lam else float("nan"),
-                      float(np.mean(np.array(top) >= DETERMINISTIC)) if top else float("nan"), gap, rel)
+                      float(np.mean(np.array(top) >= DETERMINISTIC)) if top else float("nan"), gap, rel,
+                      midway or None, moved)
 
 
 def evaluate_policy(theta: np.ndarray, cfg: RunConfig, *, runs: int = 10, steps: int | None = None,

@@ -40,8 +40,9 @@ TEST_SEED_OFFSET = 1_000_000
 #: version of the per-trial JSON record; a record of another version is run again
 RECORD_VERSION = 1
 #: the test figures a record or re-test holds: 1 up to the policy distance and |lambda_2|, 2 with the
-#: share of deterministic decisions and the theta gap and spread (``srmr experiment --retest T`` adds them)
-FIGURES = 2
+#: share of deterministic decisions and the theta gap and spread, 3 with the runs stuck at half the
+#: horizon and how far they moved after it (``srmr experiment --retest T`` adds them)
+FIGURES = 3
 _KEY = re.compile(r"^[a-z0-9][a-z0-9.+-]*$")
 
 
@@ -159,6 +160,10 @@ class Retest:
     """Largest |theta_i - theta_j| (``Evaluation.theta_gap``; None: one table)."""
     theta_spread: float | None = None
     """Largest relative distance of a table from the mean (``Evaluation.theta_spread``; None: one table)."""
+    midway: dict[str, list[bool]] | None = None
+    """Per stuck-test window (a str key, as JSON has it), the runs stuck at T // 2 (``Evaluation.midway``)."""
+    after_midway: list[float] | None = None
+    """How far each run moved east from T // 2 to T (``Evaluation.after_midway``)."""
     figures: int = 1
     """Which test figures it holds (FIGURES when it has every one a test gives now)."""
 
@@ -214,6 +219,10 @@ class TrialRecord:
     """Largest |theta_i - theta_j| over module pairs and entries (None: one shared table)."""
     theta_spread: float | None = None
     """Largest ||theta_i - mean theta|| / ||mean theta|| (None: one shared table)."""
+    midway: dict[str, list[bool]] | None = None
+    """Per stuck-test window, the test runs stuck at T // 2 (None before it was kept)."""
+    after_midway: list[float] | None = None
+    """How far each test run moved east from T // 2 to T."""
     figures: int = 1
     """Which test figures it holds (FIGURES when it has every one a test gives now)."""
     horizons: Mapping[int, Retest] = field(default_factory=dict, compare=False)

@@ -228,7 +228,10 @@ def _test_fields(test: Evaluation) -> dict:
             "displacement": [float(d) for d in test.displacement], "displacement_mean": test.mean,
             "policy_tv": _finite_or_none(test.policy_tv), "final_lambda2": _finite_or_none(test.final_lambda2),
             "deterministic": _finite_or_none(test.deterministic), "theta_gap": _finite_or_none(test.theta_gap),
-            "theta_spread": _finite_or_none(test.theta_spread), "figures": FIGURES}
+            "theta_spread": _finite_or_none(test.theta_spread),
+            "midway": None if test.midway is None else {str(w): [bool(s) for s in v] for w, v in test.midway.items()},
+            "after_midway": None if test.after_midway is None else
+            [float(m) for m in test.after_midway], "figures": FIGURES}
 
 
 def _finite_or_none(value: float) -> float | None:

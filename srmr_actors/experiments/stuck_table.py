@@ -12,9 +12,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..config import RunConfig
+from ..engine.evaluate import MIDWAY_WINDOWS
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, counted, fmt_mean_se, mean_se
 from .figures import CurvePanel, LinePanel, bars_png, curves_png, lines_png
-from .summaries import curve_runs, gait_reference, horizon_columns, short, stuck_stats
+from .summaries import curve_runs, gait_reference, horizon_columns, midway, short, stuck_stats
 
 __all__ = ["EXPERIMENT", "ROWS", "SHAPES", "THESIS_TABLE_4_5", "THESIS_COLUMNS"]
 
@@ -108,6 +109,7 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
               note="Reference gait: the hand-designed gait of world/gait.py under each row's rules, "
                    f"{runs} runs: mean displacement (stuck runs)."),
     )
+    tables += _midway_tables(conds, records, by, runs * planned)
     groups = [short(label) for _, label, _ in ROWS]
     stuck_series, disp_series = {}, {}
     for n, shape in SHAPES:
@@ -144,6 +146,44 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                "pre-screened, no support)", curves_png(panels, title=f"Learning curves, centralized GAPS, {scale.episodes:,} episodes")),
     )
     return Report(tables, figures, summary)
+
+
+def _midway_tables(conds, records, by, runs: int) -> tuple[Table, ...]:
+    """Whether a run flagged stuck stays stuck: runs stuck at T / 2 of the longest re-test horizon T that
+    holds the midway figures, and how many of them moved east again by T (per row; per window, over all)."""
+    kept = [t for recs in records.values() for r in recs for t, a in r.horizons.items() if a.midway]
+    if not kept:
+        return ()
+    horizon = max(kept)
+    mid = horizon // 2
+
+    def cell(recs, window: int) -> str:
+        flagged, moved, far = midway(recs, horizon, window)
+        return f"{flagged}: {moved} moved, {far} by ≥ 1 cell" if flagged else "0"
+
+    rows = []
+    for key, label, _ in ROWS:
+        rows.append((label, *(cell(records[by[(key, shape)].key], MIDWAY_WINDOWS[0]) for _, shape in SHAPES)))
+    every = [r for c in conds for r in records[c.key]]
+    wrows = []
+    for w in MIDWAY_WINDOWS:
+        flagged, moved, far = midway(every, horizon, w)
+        share = f"{moved / flagged:.0%}, {far / flagged:.0%}" if flagged else "—"
+        wrows.append((str(w), str(flagged), str(moved), str(far), share))
+    return (
+        Table("stuck-table-midway", f"Runs stuck at T = {mid:,} (10-step window) and what they did by T = "
+              f"{horizon:,}", ("restriction", *(f"{shape}: stuck at {mid:,}, of {runs} runs" for _, shape in SHAPES)),
+              tuple(rows), note=f"The stored policies' re-tests at T = {horizon:,}: a run is stuck at {mid:,} if its "
+              f"centre of mass made no eastward progress over steps {mid - MIDWAY_WINDOWS[0]:,}–{mid:,}; moved: "
+              f"it was further east at {horizon:,} than at {mid:,}; by ≥ 1 cell: by at least one column of the "
+              "lattice. The same run is followed, so no two test streams are compared."),
+        Table("stuck-table-windows", f"How long a window makes stuck mean stuck: runs stuck at T = {mid:,} by each "
+              f"window, over every condition, and how many moved again by T = {horizon:,}",
+              ("window W (steps)", f"stuck at {mid:,}", f"moved by {horizon:,}", "moved ≥ 1 cell",
+               "share moved, ≥ 1 cell"), tuple(wrows),
+              note=f"Stuck at {mid:,} by window W: no eastward progress of the centre of mass over the W steps "
+                   f"before step {mid:,}."),
+    )
 
 
 EXPERIMENT = Experiment(

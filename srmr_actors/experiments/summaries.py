@@ -11,7 +11,7 @@ from ..engine.evaluate import evaluate_gait
 from .base import TEST_SEED_OFFSET, Records, TrialRecord, mean_se
 
 __all__ = ["block_cell", "block_edges", "block_label", "block_means", "curve_runs", "gait_reference", "horizon_columns",
-           "minus_twin", "short", "stuck_stats"]
+           "midway", "minus_twin", "short", "stuck_stats"]
 
 
 def curve_runs(records: Sequence[TrialRecord]) -> tuple[np.ndarray, np.ndarray]:
@@ -85,6 +85,22 @@ def stuck_stats(records: Sequence[TrialRecord]) -> dict:
     lm, lse = mean_se(learn)
     return {"trials": len(records), "stuck_mean": m, "stuck_se": se, "stuck_per_trial": stuck,
             "displacement_mean": dm, "displacement_se": dse, "last_1000_mean": lm, "last_1000_se": lse}
+
+
+def midway(records: Sequence[TrialRecord], horizon: int, window: int) -> tuple[int, int, int]:
+    """Over the records' re-tests at ``horizon``: (runs stuck at horizon // 2 by ``window``, those of them
+    that moved east at all by ``horizon``, those that moved at least one cell)."""
+    flagged = moved = far = 0
+    for r in records:
+        again = r.horizons.get(horizon)
+        if again is None or not again.midway or str(window) not in again.midway:
+            continue
+        for stuck, after in zip(again.midway[str(window)], again.after_midway):
+            if stuck:
+                flagged += 1
+                moved += after > 0
+                far += after >= 1
+    return flagged, moved, far
 
 
 def short(label: str, width: int = 18) -> str:
