@@ -131,7 +131,8 @@ def test_async_agreement_in_virtual_time_equals_the_protocol_driven_by_events(ch
 
 def test_agreed_module_counts_converge_to_the_live_count_and_resume_exactly(tmp_path):
     """Each module's estimate 1 / share reaches N, also after growth adds modules holding no share;
-    a trial resumed from its checkpoint file carries the shares on."""
+    a trial resumed from its checkpoint file carries the shares on; no module steps before its share
+    has settled."""
     cfg = RunConfig(shape="4x3", episodes=400, steps=10, learner="agree-all", rounds=3, seed=4, alpha=0.05,
                     module_count="agreed", growth="3x2:150")
     ckpt = tmp_path / "checkpoint.npz"
@@ -147,3 +148,5 @@ def test_agreed_module_counts_converge_to_the_live_count_and_resume_exactly(tmp_
     resumed = train(cfg, resume=state)
     np.testing.assert_array_equal(resumed.theta, whole.theta)
     np.testing.assert_array_equal(resumed.count_share, whole.count_share)
+    first = cfg.replace(growth="", episodes=1)  # no share has settled after one episode: no step yet
+    assert not train(first).theta.any() and train(first.replace(module_count="given")).theta.any()

@@ -469,8 +469,8 @@ def _learn(learning, policy, counters, r, alpha, board, hat, episode, lost) -> t
     for i in range(n):
         n_i = float(n)
         if learning.counted:
+            n_i = module_count(policy.count[i], est[i, c])
             policy.count[i] = est[i, c]
-            n_i = module_count(est[i, c])
         agreed_update(learning.learner, policy, counters, i, est[i], alpha, n_i, urows, nu, hat)
     m = learning.theta_rounds
     mix_theta(policy, graph, Rounds(learning.alg, m, episode * m, 0.0, lost[k:]))

@@ -17,7 +17,8 @@ from numba import njit
 
 from world.actions import N_ACTIONS
 
-__all__ = ["REWARD", "WEIGHT", "count_index", "module_count", "pack", "table_blocks", "unpack", "vector_length"]
+__all__ = ["REWARD", "SETTLED", "WEIGHT", "count_index", "module_count", "pack", "table_blocks", "unpack",
+           "vector_length"]
 
 REWARD = 0
 """Index of the reward estimate."""
@@ -39,11 +40,19 @@ def count_index(entries: int) -> int:
     return 1 + 2 * entries
 
 
+SETTLED = 0.01
+"""A count share has settled once an episode's rounds move it by at most this fraction of itself."""
+
+
 @njit(cache=True)
-def module_count(c: float) -> float:
-    """The module count a module infers from its agreed count share: 1 / c; 1 while the share
-    has not reached it (c = 0: it can vouch for itself only)."""
-    return 1.0 / c if c > 0.0 else 1.0
+def module_count(before: float, share: float) -> float:
+    """The N of agree-all's step that a module infers from its count share before and after this
+    episode's rounds: 1 / share once the share has settled, else 0, so no step is taken while the
+    estimate still moves (a share far below 1/N gives 1/share far above N, and one such step would
+    set theta for good)."""
+    if share > 0.0 and abs(share - before) <= SETTLED * share:
+        return 1.0 / share
+    return 0.0
 
 
 @njit(cache=True)
