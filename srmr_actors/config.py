@@ -123,7 +123,7 @@ class RunConfig:
     """Timesteps per episode (T)."""
     learner: str = "agree-all"
     """centralized | local | agree-reward | agree-all (docs/DESIGN.md §3); the default is one both
-    engines run, and with theta mixing it learns about as well as centralized (docs/LEARNING.md)."""
+    engines run; with theta mixing it is indistinguishable from centralized at n = 10 (docs/AGREEMENT.md)."""
     agreement: str = "metropolis"
     """Agreement algorithm for the agree-* learners (docs/DESIGN.md §4)."""
     rounds: int = 10
@@ -157,8 +157,8 @@ class RunConfig:
     activation: str = "sequential"
     """Turn model of the actor engine: sequential, snapshot or free."""
     alpha: float = 0.002
-    """GAPS learning rate; the default is the best of docs/LEARNING.md's sweep at 20,000 episodes, the
-    rate of every result there (larger rates climb faster, then freeze into poorer gaits)."""
+    """GAPS learning rate; the default has the highest mean of docs/LEARNING.md's sweep at 20,000 episodes
+    (ahead of 0.0005 and 0.05 at n = 5, indistinguishable from 0.01), the rate of every result there."""
     alpha_schedule: str = "const"
     """const, or inv: alpha / (1 + episode / alpha_tau)."""
     alpha_tau: float = 10000.0

@@ -25,7 +25,8 @@ __all__ = ["EXPERIMENT", "ZENOH_EPISODES", "ZENOH_DELAY", "NEIGHBORS_EPS", "NEIG
 ZENOH_EPISODES = 150
 #: the delay the shim puts on every agreement message of that run
 ZENOH_DELAY = "exp:1ms"
-#: the thesis' agreement rule, run until a round moves the reward estimate by less than this ...
+#: nearest-neighbour averaging (which the thesis favours over pairwise exchanges; its weights and stopping
+#: rule are our reading), run until a round moves the reward estimate by less than this ...
 NEIGHBORS_EPS = 0.01
 #: ... or for at most this many rounds
 NEIGHBORS_MAX_ROUNDS = 100
