@@ -138,6 +138,26 @@ def test_a_module_answers_each_turn_once_and_agrees_from_its_inbox():
     assert core.episode == 1
 
 
+def test_with_the_module_count_agreed_the_count_share_travels_and_its_absence_is_refused():
+    cfg = CFG.replace(module_count="agreed")
+    core = ModuleCore(0, cfg)
+    assert core.count_share == 1.0 and ModuleCore(1, cfg).count_share == 0.0  # module 0 holds it all
+    reward = {"r": 2.0, "nbrs": np.array([1]), "degs": np.array([1]), "n": 2, "pos": np.array([0, 0]),
+              "npos": np.array([1, 0])}
+    ag = core.agreement(0, reward)
+    body = ag.outgoing()
+    assert body["c"] == 1.0
+    inbox = AgreementInbox(cfg)
+    with pytest.raises(Reject, match="count share"):
+        inbox.add(0, 1, 0, {k: v for k, v in body.items() if k != "c"})
+    inbox.add(0, 1, 0, {**body, "c": 0.0, "r": 0.0})
+    ag.take_round(inbox)
+    assert ag.count_share == pytest.approx(0.5)  # metropolis, two modules: the mean
+    wire = decode(Encoder("r1", 0).encode(0, 0, 1, 0, body), AGREE, run="r1", senders={0},
+                  limits={"n_modules": 12})
+    assert wire.body["c"] == 1.0  # the wire schema takes the field
+
+
 def test_own_values_file_what_this_process_sent_once_and_forget_what_the_shim_dropped():
     body = vector_to_body(np.array([2.5, 1.0, 0.0, 3.0, 0.0]), deg=2, size=2, push_sum=False)
     payload = Encoder("r1", 4).encode(7, 3, 11, 0, body)
