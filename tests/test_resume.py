@@ -60,6 +60,8 @@ def test_learn_killed_and_resumed_ends_with_the_uninterrupted_theta(tmp_path):
     theta, _ = load_policy(out / "policy.npz")
     assert np.array_equal(theta, expect)
     assert (out / "metrics.csv").read_text() == (tmp_path / "ref" / "metrics.csv").read_text()
+    blocks = (out / "theta_agreement.csv").read_text()  # the theta figures per block, carried over the resume
+    assert blocks == (tmp_path / "ref" / "theta_agreement.csv").read_text() and len(blocks.splitlines()) == 61
     assert not (out / CHECKPOINT).exists() and not list(out.rglob("*.tmp"))
 
 

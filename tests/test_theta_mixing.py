@@ -13,6 +13,7 @@ from srmr_actors.learning.agreement import (
     neighbor_csr,
     second_eigenvalue,
 )
+from srmr_actors.learning.convergence import theta_agreement
 from srmr_actors.learning.gaps import exp_table
 from world import shape_from_spec
 from world.episode import is_stuck
@@ -188,3 +189,18 @@ def test_a_test_follows_each_run_past_half_its_horizon():
     assert test.after_midway[-1] == com[-1] - com[60]
     assert not np.all(test.after_midway == test.after_midway[0])  # each run its own track
     assert evaluate_policy(train(cfg).theta, cfg, runs=1, steps=20, seed=9).midway is None  # no window fits
+
+
+def test_theta_agreement_is_measured_over_all_pairs_over_neighbours_and_after_every_block():
+    theta = np.zeros((3, 2, 9))
+    theta[0, 0, 0], theta[2, 0, 0] = 1.0, -1.0  # modules 0 and 2 differ most, and are not neighbours
+    pos = np.array([[0, 0], [1, 0], [2, 0]])
+    gap, near, spread = theta_agreement(theta, pos)
+    assert (gap, near) == (2.0, 1.0) and np.isnan(spread)  # the mean table is 0: no relative spread
+    assert all(np.isnan(theta_agreement(theta[:1], pos[:1])))
+    cfg = RunConfig(shape="4x3", episodes=300, steps=10, learner="agree-all", rounds=3, seed=2, alpha=0.05)
+    result = train(cfg)
+    blocks = result.theta_blocks
+    assert blocks[-1, 0] == cfg.episodes and np.all(np.diff(blocks[:, 0]) > 0)
+    assert tuple(blocks[-1, 1:]) == theta_agreement(result.theta, result.final_pos)
+    assert train(cfg.replace(learner="centralized")).theta_blocks is None

@@ -25,7 +25,8 @@ __all__ = ["learn", "write_result"]
 
 
 def write_result(out: Path, result: TrainResult) -> None:
-    """One trial's directory: config.json, metrics.csv, policy.npz."""
+    """One trial's directory: config.json, metrics.csv, policy.npz, and for per-module tables
+    theta_agreement.csv (how far apart they are after each block of episodes)."""
     cfg = result.config
     write_config(out, cfg, seed=cfg.seed, engine="in-process")
     write_csv(out / "metrics.csv", {
@@ -36,6 +37,10 @@ def write_result(out: Path, result: TrainResult) -> None:
         "modules": result.n_modules,
     })
     save_policy(out / "policy.npz", result.theta, cfg)
+    if result.theta_blocks is not None and len(result.theta_blocks):
+        b = result.theta_blocks
+        write_csv(out / "theta_agreement.csv", {"episode": b[:, 0].astype(np.int64), "theta_gap": b[:, 1],
+                                                "theta_gap_neighbours": b[:, 2], "theta_spread": b[:, 3]})
 
 
 def _one_trial(cfg: RunConfig, out: Path, theta0, frozen, state: TrainState | None, every: int, bar,

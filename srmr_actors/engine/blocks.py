@@ -25,6 +25,7 @@ from world.lattice import rule_code, support_code
 from ..config import IN_PROCESS_ACTIVATIONS, RunConfig
 from ..learning.agreement import EXACT, PUSH_SUM, agree_sync, algorithm_code, robust_push_sum_sync
 from ..learning.agreement_vector import REWARD, count_index, module_count, pack, vector_length
+from ..learning.convergence import theta_agreement
 from ..learning.gaps import decide, exp_table, gaps_update, refresh_exp
 from ..streams import lost_messages, module_rng, world_rng
 from .checkpoint import TrainState
@@ -36,6 +37,9 @@ __all__ = ["TrainResult", "train", "LEARNER_CODES", "Board", "make_board", "Poli
 
 LEARNER_CODES = {"centralized": CENTRALIZED, "local": LOCAL, "agree-reward": AGREE_REWARD, "agree-all": AGREE_ALL}
 _DRAWS_PER_BLOCK = 4_000_000  # uniforms pre-drawn per block: bounds memory at 10,000 modules
+THETA_EVERY = 1000
+"""Episodes between two records of how far apart the tables are (``TrainResult.theta_blocks``); blocks
+end there too, which changes no number (the streams are drawn in order whatever the block size)."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,11 @@ class TrainResult:
     """(N, 2) module positions at the end of the last episode: the lattice its agreement ran on."""
     count_share: np.ndarray | None = None
     """``module_count`` agreed: each module's count share after the last episode (1 / its N estimate)."""
+    theta_blocks: np.ndarray | None = None
+    """Per-module tables: every THETA_EVERY episodes and at the end of each growth stage, (episodes done,
+    largest |theta_i - theta_j|, the same over the lattice neighbours of the last episode, largest
+    relative distance from the mean table) (``learning.convergence.theta_agreement``); None for one
+    shared table."""
 
 
 class Board(NamedTuple):
@@ -580,6 +589,7 @@ def train(
     dirty = np.zeros(cfg.n_obs, np.bool_)  # rows some module has changed: theta mixing runs over these
     count = np.zeros(stages[0][0].n)
     count[0] = 1.0  # module 0 starts with the whole count share
+    blocks: list[tuple[float, ...]] = []
     done = 0
     if resume is not None:
         done = resume.done
@@ -595,6 +605,8 @@ def train(
             rounds_run[:done] = resume.agree_rounds
         if resume.count is not None:
             count = resume.count.copy()
+        if resume.theta_blocks is not None:
+            blocks = [tuple(row) for row in resume.theta_blocks]
     stage_end = 0
     for shape, episodes in stages:
         n = shape.n
@@ -615,6 +627,7 @@ def train(
             b = min(per_block, stage_end - done)
             if checkpoint_every:  # blocks end on checkpoint episodes
                 b = min(b, checkpoint_every - done % checkpoint_every)
+            b = min(b, THETA_EVERY - done % THETA_EVERY)
             u_world = wrng.random((b, cfg.steps, n))
             u_mod = np.stack([mrngs[i].random((b, cfg.steps)) for i in range(n)], axis=-1)
             alphas = np.array([cfg.alpha_at(e) for e in range(done, done + b)])
@@ -624,6 +637,8 @@ def train(
                       BlockOut(rewards[done:done + b], errors[done:done + b], rounds_run[done:done + b]))
             counts[done:done + b] = n
             done += b
+            if learner != CENTRALIZED and (done % THETA_EVERY == 0 or done == stage_end):
+                blocks.append((done, *theta_agreement(theta, board.pos)))
             if progress is not None:
                 progress(b)
             if on_checkpoint is not None and checkpoint_every and done % checkpoint_every == 0 \
@@ -631,9 +646,14 @@ def train(
                 on_checkpoint(TrainState(cfg, done, theta, wrng.bit_generator.state,
                                          [r.bit_generator.state for r in mrngs], rewards, errors, counts,
                                          dirty=dirty, agree_rounds=rounds_run,
-                                         count=count if learning.counted else None))
+                                         count=count if learning.counted else None,
+                                         theta_blocks=_blocks_array(blocks, learner)))
     return TrainResult(cfg, theta, rewards, errors, counts, rounds_run, board.pos.copy(),
-                       count.copy() if learning.counted else None)
+                       count.copy() if learning.counted else None, _blocks_array(blocks, learner))
 
 
-__all__ += ["run_block", "mix_theta", "initial_theta", "grow_theta", "EXACT", "check_in_process"]
+def _blocks_array(blocks: list[tuple[float, ...]], learner: int) -> np.ndarray | None:
+    return None if learner == CENTRALIZED else np.array(blocks, dtype=np.float64).reshape(-1, 4)
+
+
+__all__ += ["run_block", "mix_theta", "initial_theta", "grow_theta", "EXACT", "check_in_process", "THETA_EVERY"]

@@ -44,6 +44,8 @@ class TrainState:
     """Agreement rounds run per episode so far."""
     count: np.ndarray | None = None
     """Each module's count share (``module_count`` agreed)."""
+    theta_blocks: np.ndarray | None = None
+    """The theta figures after each block so far (``TrainResult.theta_blocks``)."""
 
 
 def save_state(path: str | Path, state: TrainState) -> None:
@@ -55,7 +57,8 @@ def save_state(path: str | Path, state: TrainState) -> None:
              **({} if state.frozen is None else {"frozen": np.asarray(state.frozen, np.bool_)}),
              **({} if state.dirty is None else {"dirty": np.asarray(state.dirty, np.bool_)}),
              **({} if state.agree_rounds is None else {"agree_rounds": state.agree_rounds[:state.done]}),
-             **({} if state.count is None else {"count": state.count}))
+             **({} if state.count is None else {"count": state.count}),
+             **({} if state.theta_blocks is None else {"theta_blocks": state.theta_blocks}))
     write_atomic(path, buf.getvalue())
 
 
@@ -71,7 +74,8 @@ def load_state(path: str | Path) -> TrainState:
                                np.array(data["frozen"]) if "frozen" in data else None,
                                np.array(data["dirty"]) if "dirty" in data else None,
                                np.array(data["agree_rounds"]) if "agree_rounds" in data else None,
-                               np.array(data["count"]) if "count" in data else None)
+                               np.array(data["count"]) if "count" in data else None,
+                               np.array(data["theta_blocks"]) if "theta_blocks" in data else None)
     except FileNotFoundError:
         raise ValueError(f"{path}: no checkpoint to resume from") from None
     except Exception as exc:  # a damaged archive in any of numpy's ways

@@ -13,11 +13,11 @@ from world.episode import STUCK_WINDOW, Rollout, is_stuck
 
 from ..config import AGREEING, RunConfig
 from ..learning.agreement import second_eigenvalue
+from ..learning.convergence import theta_agreement
 from ..learning.gaps import decide, exp_table
 from ..streams import module_rng, world_rng
 
-__all__ = ["Evaluation", "evaluate_policy", "evaluate_gait", "policy_chooser", "theta_agreement", "DETERMINISTIC",
-           "MIDWAY_WINDOWS"]
+__all__ = ["Evaluation", "evaluate_policy", "evaluate_gait", "policy_chooser", "DETERMINISTIC", "MIDWAY_WINDOWS"]
 
 DETERMINISTIC = 0.99
 """The probability of its likeliest action above which a decision counts as deterministic."""
@@ -99,18 +99,6 @@ def policy_chooser(theta: np.ndarray, prescreen: bool, rngs: list[np.random.Gene
     return choose
 
 
-def theta_agreement(theta: np.ndarray) -> tuple[float, float]:
-    """(largest |theta_i - theta_j| over module pairs and entries, largest ||theta_i - mean|| / ||mean||);
-    nan for one shared table."""
-    if theta.shape[0] == 1:
-        return float("nan"), float("nan")
-    mean = theta.mean(axis=0)
-    gap = float((theta.max(axis=0) - theta.min(axis=0)).max())
-    norm = float(np.linalg.norm(mean))
-    spread = float(np.linalg.norm(theta - mean, axis=(1, 2)).max() / norm) if norm > 0 else float("nan")
-    return gap, spread
-
-
 def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps: int, seed: int,
           spread: list[float] | None = None, top: list[float] | None = None,
           theta: np.ndarray | None = None) -> Evaluation:
@@ -127,7 +115,7 @@ def _runs(shape: Shape, cfg: RunConfig, make_chooser: Callable, runs: int, steps
         coms.append(last.com_x)
         if cfg.learner in AGREEING:
             lam.append(second_eigenvalue(cfg.agreement, last.frames[-1]))
-    gap, rel = theta_agreement(theta) if theta is not None else (float("nan"), float("nan"))
+    gap, _, rel = theta_agreement(theta) if theta is not None else (float("nan"),) * 3
     mid = steps // 2
     midway = {w: np.array([is_stuck(c[:mid + 1], w) for c in coms]) for w in MIDWAY_WINDOWS if mid > w}
     moved = np.array([c[-1] - c[mid] for c in coms]) if midway else None

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Convergence", "convergence", "second_eigenvalue_modulus"]
+__all__ = ["Convergence", "convergence", "second_eigenvalue_modulus", "theta_agreement"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,25 @@ def convergence(history: np.ndarray, x0: np.ndarray) -> Convergence:
     err = np.abs(value - mean)
     return Convergence(np.arange(last + 1), np.nanmax(stamp, axis=1) - t0, err.max(axis=1),
                        value.max(axis=1) - value.min(axis=1), np.sqrt((err ** 2).mean(axis=1)))
+
+
+def theta_agreement(theta: np.ndarray, pos: np.ndarray | None = None) -> tuple[float, float, float]:
+    """How far apart the modules' tables theta (N, O, 9) are: the largest |theta_i - theta_j| over all
+    module pairs and entries; the same over the pairs face-adjacent at ``pos`` (N, 2) (nan without);
+    and the largest ||theta_i - mean|| / ||mean|| (Frobenius). All nan for one shared table."""
+    if theta.shape[0] == 1:
+        return float("nan"), float("nan"), float("nan")
+    gap = float((theta.max(axis=0) - theta.min(axis=0)).max())
+    near = float("nan")
+    if pos is not None:
+        at = {(int(x), int(y)): i for i, (x, y) in enumerate(pos)}
+        pairs = [(i, at[(int(x) + dx, int(y) + dy)]) for i, (x, y) in enumerate(pos)
+                 for dx, dy in ((1, 0), (0, 1)) if (int(x) + dx, int(y) + dy) in at]
+        near = max((float(np.abs(theta[i] - theta[j]).max()) for i, j in pairs), default=float("nan"))
+    mean = theta.mean(axis=0)
+    norm = float(np.linalg.norm(mean))
+    spread = float(np.linalg.norm(theta - mean, axis=(1, 2)).max() / norm) if norm > 0 else float("nan")
+    return gap, near, spread
 
 
 def second_eigenvalue_modulus(W: np.ndarray) -> float:
