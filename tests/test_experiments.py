@@ -529,3 +529,26 @@ def test_the_wall_time_line_names_the_machines_its_sessions_ran_on_and_never_gue
     assert _timing([], records).startswith("Wall time (machine not recorded): no session recorded")
     assert "at once" not in _timing([intel, amd], records)  # sessions from before --actor-trials ran one
     assert "1 process, Zenoh trials 1 or 2 at once;" in _timing([intel, {**amd, "actor_trials": 2}], records)
+
+
+def test_the_async_study_pairs_each_condition_with_its_synchronous_control(tmp_path):
+    """Two seeds at tiny scale: every asynchronous condition differs from its control only in how it
+    agrees, and the report gives each its paired difference with an interval (n = 2)."""
+    plan = plan_experiment("async-study", out=tmp_path, scale="tiny", trials=2)
+    by = {c.key: c for c in plan.conditions}
+    assert len(by) == 22 and {"sync-agree-all", "sync-agree-reward", "all-none-jittered-loss0-s2"} <= set(by)
+    control = by["sync-agree-all"].config
+    for c in plan.conditions:
+        if c.tags.get("learner") == "agree-all" and c.key != "sync-agree-all":
+            same = c.config.replace(mode="sync", agree_delay="0", agree_loss=0.0, staleness=2, round_time="1ms")
+            assert same == control and c.config.mode == "async", c.key
+    assert by["all-none-jittered-loss0-s2"].config.round_time != by["all-none-loss0-s2"].config.round_time
+    keys = ("sync-agree-all", "all-none-loss0-s2", "all-exp5ms-loss30-s2", "all-none-jittered-loss0-s2")
+    run_experiment(replace(plan, trials=tuple(t for t in plan.trials if t.condition.key in keys)), procs=2)
+    report = write_report(plan_experiment("async-study", out=tmp_path, scale="tiny", trials=2))
+    md = (tmp_path / "report.md").read_text()
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines() if line.startswith("| agree-all")}
+    assert "(the control)" in rows["agree-all, synchronous (control)"]
+    assert " at n = 2" in rows["agree-all, delay exp:5ms, loss 30%, staleness 2"]
+    assert any(f.name == "async-study" for f in report.figures)
+    assert (tmp_path / "async-study.png").read_bytes()[:4] == b"\x89PNG"

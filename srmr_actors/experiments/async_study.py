@@ -5,7 +5,9 @@
 compute per round). agree-all with theta mixing (M = 1, metropolis): delay none, exp 1, 5 and
 20 ms mean × loss 0, 10 and 30 % at staleness 2, and staleness 0, 1 and 8 at exp 5 ms; agree-reward
 (its default theta mixing): delay none and exp 5 ms × loss 0 and 30 %. Each learner's control is
-the same learner with synchronous agreement on the same seeds. For every condition: its reward over
+the same learner with synchronous agreement on the same seeds; agree-all at delay none and no loss
+runs once more with a jittered round time (0.9–1.1 ms), the negative control of the hypothesis that
+ties at one virtual instant, not asynchrony, lower that condition. For every condition: its reward over
 the last 1,000 episodes, the paired difference from its control by seed with the 95 % t-interval,
 and the stuck test runs (at the training horizon, and at T = 500 once ``--retest 500`` has run).
 """
@@ -26,6 +28,9 @@ __all__ = ["EXPERIMENT"]
 DELAYS = (("none", "0"), ("exp1ms", "exp:1ms"), ("exp5ms", "exp:5ms"), ("exp20ms", "exp:20ms"))
 LOSSES = (0.0, 0.1, 0.3)
 STALENESS = (0, 1, 8)
+JITTERED = "uniform:0.9ms:1.1ms"
+"""The tie-order control's round time: with no delay and a constant round time, every event of a round
+happens at one virtual instant (docs/DESIGN.md §4)."""
 CONTROLS = {"agree-all": "sync-agree-all", "agree-reward": "sync-agree-reward"}
 """Each learner's synchronous control condition."""
 
@@ -50,6 +55,11 @@ def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
         c = sync[learner].replace(mode="async", agree_delay=spec, agree_loss=loss, staleness=stale)
         conds.append(Condition(_key(learner, name, loss, stale), _label(learner, spec, loss, stale), c,
                                tags={"learner": learner, "delay": spec, "loss": str(loss), "staleness": str(stale)}))
+    jittered = sync["agree-all"].replace(mode="async", agree_delay="0", round_time=JITTERED)
+    conds.append(Condition("all-none-jittered-loss0-s2", f"{_label('agree-all', '0', 0.0, 2)}, round time {JITTERED} "
+                           "(tie-order control)", jittered,
+                           tags={"learner": "agree-all", "delay": "0", "loss": "0.0", "staleness": "2",
+                                 "round_time": JITTERED}))
     return conds
 
 
@@ -89,7 +99,8 @@ def _figure(conds: Sequence[Condition], final: dict, scale: Scale) -> tuple[Figu
     lines = {}
     for loss in LOSSES:
         pts = [(c, 1000 * parse_delay(c.tags["delay"]).mean_s) for c in conds if c.tags.get("learner") == "agree-all"
-               and c.tags.get("loss") == str(loss) and c.tags.get("staleness") == "2" and final[c.key]]
+               and c.tags.get("loss") == str(loss) and c.tags.get("staleness") == "2" and "round_time" not in c.tags
+               and final[c.key]]
         if pts:
             lines[f"loss {loss:.0%}"] = _series([final[c.key] for c, _ in pts], [x for _, x in pts])
     control = final[CONTROLS["agree-all"]]
