@@ -23,6 +23,7 @@ __all__ = [
     "Condition",
     "Experiment",
     "Figure",
+    "PolicyTestFigures",
     "Prespec",
     "Records",
     "Report",
@@ -137,35 +138,47 @@ class Trial:
                 "prespec": asdict(self.condition.prespec) if self.condition.prespec else None}
 
 
-@dataclass(frozen=True)
-class Retest:
-    """A stored policy tested again at another horizon T, with the trial's test seed: no retraining."""
+@dataclass(frozen=True, kw_only=True)
+class PolicyTestFigures:
+    """What a test of a stored policy gives (``runner._test_fields``), held alike by a trial record (at the
+    training horizon) and a re-test (at another); figures kept later than the first records are None in
+    files written before them."""
 
-    steps: int
-    test_seed: int
-    test_runs: int
     n_stuck: int
+    """Stuck test runs out of test_runs (docs/DESIGN.md §2)."""
     stuck: list[bool]
     displacement: list[float]
+    """Eastward displacement of the centre of mass per test run."""
     displacement_mean: float
-    code: str
-    finished: str
     policy_tv: float | None = None
-    """Between-module policy distance over the test decisions (``Evaluation.policy_tv``; None: one table)."""
+    """Between-module policy distance over the test decisions (``Evaluation.policy_tv``; None: one shared
+    table, or a record written before it was kept — a re-test at the training horizon then gives it)."""
     final_lambda2: float | None = None
-    """|lambda_2| of the agreement matrix on the test runs' final lattices (``Evaluation.final_lambda2``)."""
+    """|lambda_2| of the agreement matrix on the test runs' final lattices (``Evaluation.final_lambda2``;
+    None: no agreement)."""
     deterministic: float | None = None
     """Share of deterministic test decisions (``Evaluation.deterministic``)."""
     theta_gap: float | None = None
-    """Largest |theta_i - theta_j| (``Evaluation.theta_gap``; None: one table)."""
+    """Largest |theta_i - theta_j| over module pairs and entries (``Evaluation.theta_gap``; None: one table)."""
     theta_spread: float | None = None
-    """Largest relative distance of a table from the mean (``Evaluation.theta_spread``; None: one table)."""
+    """Largest ||theta_i - mean theta|| / ||mean theta|| (``Evaluation.theta_spread``; None: one table)."""
     midway: dict[str, list[bool]] | None = None
     """Per stuck-test window (a str key, as JSON has it), the runs stuck at T // 2 (``Evaluation.midway``)."""
     after_midway: list[float] | None = None
     """How far each run moved east from T // 2 to T (``Evaluation.after_midway``)."""
     figures: int = 1
     """Which test figures it holds (FIGURES when it has every one a test gives now)."""
+
+
+@dataclass(frozen=True)
+class Retest(PolicyTestFigures):
+    """A stored policy tested again at another horizon T, with the trial's test seed: no retraining."""
+
+    steps: int
+    test_seed: int
+    test_runs: int
+    code: str
+    finished: str
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -176,8 +189,8 @@ class Retest:
 
 
 @dataclass(frozen=True)
-class TrialRecord:
-    """A finished trial, as its JSON file holds it."""
+class TrialRecord(PolicyTestFigures):
+    """A finished trial, as its JSON file holds it, with its test at the training horizon."""
 
     version: int
     experiment: str
@@ -188,12 +201,6 @@ class TrialRecord:
     test_seed: int
     test_runs: int
     curve_points: int
-    n_stuck: int
-    """Stuck test runs out of test_runs (docs/DESIGN.md §2)."""
-    stuck: list[bool]
-    displacement: list[float]
-    """Eastward displacement of the centre of mass per test run."""
-    displacement_mean: float
     last_1000_mean: float
     """Mean learning reward over the last min(1000, episodes) episodes."""
     curve_episode: list[int]
@@ -205,26 +212,8 @@ class TrialRecord:
     """UTC time the trial finished (ISO 8601)."""
     code: str = ""
     """The code that ran it (``code_version()``); empty in records written before it was kept."""
-    policy_tv: float | None = None
-    """Between-module policy distance over the test decisions (None: one shared table, or a record
-    written before it was kept — a re-test at the training horizon then gives it)."""
     agree_rounds_mean: float | None = None
     """Agreement rounds per episode, mean over the episodes (in-process; None before it was kept)."""
-    final_lambda2: float | None = None
-    """|lambda_2| of the agreement matrix on the test runs' final lattices (None: no agreement, or
-    before it was kept — a re-test at the training horizon then gives it)."""
-    deterministic: float | None = None
-    """Share of deterministic test decisions (None before it was kept, as for the next two)."""
-    theta_gap: float | None = None
-    """Largest |theta_i - theta_j| over module pairs and entries (None: one shared table)."""
-    theta_spread: float | None = None
-    """Largest ||theta_i - mean theta|| / ||mean theta|| (None: one shared table)."""
-    midway: dict[str, list[bool]] | None = None
-    """Per stuck-test window, the test runs stuck at T // 2 (None before it was kept)."""
-    after_midway: list[float] | None = None
-    """How far each test run moved east from T // 2 to T."""
-    figures: int = 1
-    """Which test figures it holds (FIGURES when it has every one a test gives now)."""
     horizons: Mapping[int, Retest] = field(default_factory=dict, compare=False)
     """Re-tests of the stored policy at other horizons T (read from their own files, never written here)."""
 
