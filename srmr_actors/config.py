@@ -134,7 +134,7 @@ class RunConfig:
     module_count: str = "given"
     """agree-all's N in its step alpha * R * N: given (the world service's live module count) or agreed
     (each module's own estimate, by agreement on a one-hot count share carried between episodes;
-    docs/DESIGN.md §4)."""
+    docs/DESIGN.md §3)."""
     mode: str = "sync"
     """Agreement mode: sync (round barrier) or async."""
     staleness: int = 2

@@ -59,10 +59,14 @@ def conditions(scale: Scale, base: RunConfig) -> list[Condition]:
     return conds
 
 
-def _figure(recs, name: str, digits: int | None, scale: float = 1.0) -> str:
+FIGURES = ("policy_tv", "final_lambda2", "deterministic", "theta_gap", "theta_spread")
+"""The test figures of how far apart the modules' policies end, reported per learner."""
+
+
+def _figure(values: list[float], digits: int | None, scale: float = 1.0) -> str:
     """A test figure's mean ± s.e. over the records that hold it ('—' if none does); ``digits`` None:
     three significant digits, for figures that span orders of magnitude."""
-    values = [v * scale for r in recs if (v := r.at_training_horizon(name)) is not None]
+    values = [v * scale for v in values]
     if not values:
         return "—"
     if digits is None:
@@ -93,13 +97,11 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                      fmt_mean_se([r.displacement_mean for r in recs], 2),
                      *(fmt_mean_se(h, 1) for h in horizons(recs)),
                      fmt_mean_se(rounds, 1) if c.config.learner in AGREEING and recs else "—"))
-        spread_rows.append((c.label, _figure(recs, "policy_tv", None), _figure(recs, "deterministic", 1, 100),
-                            _figure(recs, "theta_gap", None), _figure(recs, "theta_spread", None),
-                            _figure(recs, "final_lambda2", 3)))
-        figures = ("policy_tv", "final_lambda2", "deterministic", "theta_gap", "theta_spread")
-        summary["conditions"][c.key] = {**stuck_stats(recs), "agree_rounds": rounds,
-                                        **{f: [v for r in recs if (v := r.at_training_horizon(f)) is not None]
-                                           for f in figures},
+        kept = {f: [v for r in recs if (v := r.at_training_horizon(f)) is not None] for f in FIGURES}
+        spread_rows.append((c.label, _figure(kept["policy_tv"], None), _figure(kept["deterministic"], 1, 100),
+                            _figure(kept["theta_gap"], None), _figure(kept["theta_spread"], None),
+                            _figure(kept["final_lambda2"], 3)))
+        summary["conditions"][c.key] = {**stuck_stats(recs), "agree_rounds": rounds, **kept,
                                         "share_of_centralized": mean_se(reward)[0] / central if central else None,
                                         "paired_to_centralized": asdict(diff) if diff else None}
         if recs:

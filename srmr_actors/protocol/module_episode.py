@@ -214,8 +214,9 @@ class ModuleCore:
         else:
             n = float(reward["n"])
             if self.count_share is not None:
-                n = module_count(self.count_share, agreement.count_share)
-                self.count_share = agreement.count_share
+                share = agreement.count_share
+                n = module_count(self.count_share, share)
+                self.count_share = share
             r_used = agreement.state.agreed_update(self.learner, alpha, n, self.cfg.n_obs)
         if not self.mixes:
             self.episode = ep + 1
