@@ -44,9 +44,9 @@ _BEFORE_FIELD = {"theta_rounds": 0}
 #: episodes) and below what would run for hours before its first episode ends or fill the memory
 MAX_MODULES = 10_000
 """Modules of a shape or growth stage (the in-process engine plays about 5 episodes a second at 10,000)."""
-ACTOR_MAX_MODULES = 500
-"""Modules of an actor run: one asyncio actor and its messages per module; on 2 cores 500 modules play an
-episode in about 50 s, while 1,024 miss the default 30 s end-of-episode barrier."""
+ACTOR_MAX_MODULES = 1_000
+"""Modules of an actor run: one asyncio actor and its agreement messages per module; on 2 cores 1,000
+modules (40x25, snapshot turns, 4 processes) play an episode in about 20 s, 17-19 s of it agreement."""
 MAX_EPISODES = 10_000_000
 MAX_STEPS = 10_000
 MAX_ROUNDS = 10_000

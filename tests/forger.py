@@ -15,6 +15,7 @@ ATTACK is one of:
                 however late a loaded machine runs the forger)
   stop          a world/ctl stop with the world's sender id
   act           an action for module 0 that it did not choose
+  stranger-acts module 0's process answering a batch of turns for module 5, which another process hosts
 Prints "sent ATTACK" once the message is out at that moment, or, if the forger never hears the run
 (an authenticated run refuses its session), "missed ATTACK" after SECONDS of publishing it blindly
 (for episode 1) every 0.1 s.
@@ -51,6 +52,9 @@ def forged(run: str, attack: str, ep: int, steps: int, captured: bytes | None) -
                                            {"cmd": "stop", "reason": "x"})
     if attack == "act":
         return keys.act(run, 0), encode(Header(run, ep, 0, 0, 0, now), {"a": 0})
+    if attack == "stranger-acts":  # on module 0's process's key, with a seq it has not used yet
+        return keys.acts(run, 0), encode(Header(run, ep, 0, 0, 2**40, now),
+                                         {"mods": np.array([5], np.int32), "actions": np.array([0], np.int32)})
     raise SystemExit(f"unknown attack {attack!r}")
 
 

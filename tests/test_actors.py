@@ -73,7 +73,8 @@ def test_three_module_processes_with_snapshot_activation_learn_and_report(tmp_pa
     assert [int(r["episode"]) for r in rows] == [1, 2, 3, 4, 5]
     assert all(int(r["missed_turns"]) == 0 for r in rows)
     assert np.abs(result.theta).max() > 0
-    assert result.world["messages_sent"] >= cfg.episodes * cfg.steps * cfg.n_modules
+    # per episode one world/turns message a timestep, a reward per module, start and end; then the stop
+    assert result.world["messages_sent"] == cfg.episodes * (cfg.steps + cfg.n_modules + 2) + 1
 
 
 def test_free_activation_runs_on_a_wall_clock(tmp_path, opts):

@@ -38,20 +38,23 @@ def _attack(tmp_path: Path, attack: str, *, secure: bool, seconds: float = 150, 
 
 @pytest.mark.parametrize("attack, where, kind, least", [
     ("future-obs", "module_rejects", "episode", 1),
+    ("stranger-acts", "rejects", "sender", 1),
     ("huge-reward", "module_rejects", "range", 1),
     ("replay-ready", "rejects", "replay", 1),
     # module 0's own process refuses the copy; the other decodes (and refuses) it only in an episode
     # where one of its modules is module 0's neighbour: a process decodes only the values it mixes
     ("replay-agree", "module_rejects", "replay", 1),
-], ids=["obs-ep-2**62", "reward-1e300", "replayed-seq-0-ready", "replayed-agreement-value"])
+], ids=["obs-ep-2**62", "acts-for-another-process", "reward-1e300", "replayed-seq-0-ready", "replayed-agreement-value"])
 def test_a_forged_message_is_refused_counted_and_changes_nothing(tmp_path, attack, where, kind, least):
-    """In a run without authentication (so the forger can reach it), the receivers' own checks."""
-    result, out, err = _attack(tmp_path, attack, secure=False)
+    """In a run without authentication (so the forger can reach it), the receivers' own checks. Batched
+    answers come with snapshot turns, where the world takes each module's only from its own process."""
+    cfg = CFG.replace(activation="snapshot") if attack == "stranger-acts" else CFG
+    result, out, err = _attack(tmp_path, attack, secure=False, cfg=cfg)
     assert out == f"sent {attack}", (out, err)
     assert result.failure == "" and result.stop_reason == "finished"
     counts = f"world {result.world['rejects']}, modules {result.world['module_rejects']}"
     assert result.world[where][kind] >= least, counts
-    assert np.array_equal(result.theta, train(CFG).theta)
+    assert np.array_equal(result.theta, train(cfg).theta)
     assert np.abs(result.theta).max() < 1e3
 
 

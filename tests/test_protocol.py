@@ -1,12 +1,23 @@
 """The protocol objects on their own: no network, no clock (docs/DESIGN.md §2, §5)."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from srmr_actors.actors.module_actor import HeldValues, OwnValues
-from srmr_actors.actors.world_service import module_ranges
+from srmr_actors.actors.world_service import WorldService, module_ranges
 from srmr_actors.config import RunConfig
-from srmr_actors.protocol import AgreementInbox, ModuleCore, WorldEpisode, play, theta_to_body, vector_to_body
+from srmr_actors.protocol import (
+    AgreementInbox,
+    ModuleCore,
+    WorldEpisode,
+    answer_turns,
+    play,
+    theta_to_body,
+    turns_body,
+    vector_to_body,
+)
 from srmr_actors.streams import world_rng
 from srmr_actors.transport.codec import Encoder, Reject, decode
 from srmr_actors.transport.messages import AGREE
@@ -197,3 +208,36 @@ def test_module_ranges_name_many_modules_in_a_short_line():
     late = list(range(40, 100)) + list(range(3, 18))
     assert module_ranges(late) == "modules 3-17, 40-99 (75 modules)"
     assert module_ranges(range(0, 2000, 2)) == "modules 0, 2, 4, 6, 8, 10, 12, 14, ... (1000 modules)"
+
+
+def test_a_batch_goes_as_one_turns_message_answered_per_process_and_taken_whole_or_not_at_all():
+    ep = _episode(CFG.replace(activation="snapshot"))
+    asks = ep.next_asks()
+    body = turns_body(asks)
+    assert list(body["mods"]) == [a.module for a in asks] and turns_body(asks[:1]) is None  # one: as its obs
+    mine = {i: ModuleCore(i, CFG) for i in (0, 2, 4)}
+    acts, refused = answer_turns(mine, 0, 0, body)
+    assert sorted(acts["mods"]) == [0, 2, 4] and refused == []
+    again, refused = answer_turns(mine, 0, 0, body)  # a repeated batch: every turn is already answered
+    assert again is None and [r.kind for r in refused] == ["episode"] * 3
+    mods, actions = acts["mods"].tolist(), acts["actions"].tolist()
+    with pytest.raises(Reject):
+        ep.answer_many(mods + [mods[0]], 0, actions + [actions[0]])  # a module twice: none is taken
+    assert ep.answers == {}
+    ep.answer_many(mods, 0, actions)
+    assert ep.answers == dict(zip(mods, actions)) and not ep.answered
+    with pytest.raises(Reject):
+        ep.answer_many([1, 0], 0, [0, 0])  # module 0 answered already: module 1's is not taken either
+    assert 1 not in ep.answers
+
+
+def test_the_end_of_episode_barrier_follows_the_run_size_and_what_it_measured():
+    deadline = WorldService.barrier_deadline.fget
+    world = SimpleNamespace(opts=SimpleNamespace(barrier_deadline=30.0), longest_barrier=0.0, n=15)
+    assert deadline(world) == 30.0
+    world.n = 1000
+    assert deadline(world) == 60.0  # before any barrier: 0.06 s per module
+    world.longest_barrier = 4.0
+    assert deadline(world) == 30.0  # measured: three times the longest, never under the flag's
+    world.longest_barrier = 19.0
+    assert deadline(world) == 57.0

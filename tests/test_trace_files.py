@@ -156,12 +156,19 @@ def _decoded(path) -> list[tuple[str, str | None, dict]]:
 
 
 def test_every_kind_has_a_json_schema_that_accepts_an_encoded_message_and_refuses_a_wrong_one():
-    assert set(ARRAY_FIELDS) == {"nbrs", "degs", "pos", "npos", "idx", "n_val", "e_val"}
+    assert set(ARRAY_FIELDS) == {"nbrs", "degs", "pos", "npos", "idx", "n_val", "e_val", "mods", "views", "masks",
+                                 "turns", "actions"}
     doc = decode_message(encode(Header(RUN, 0, 1, WORLD, 0, 5), {"obs": 511, "mask": 3, "turn": 0}))
     jsonschema.validate(doc, json_schema("obs"))
     for bad in ({**doc, "obs": 512}, {**doc, "extra": 1}, {k: v for k, v in doc.items() if k != "seq"}):
         with pytest.raises(jsonschema.ValidationError):
             jsonschema.validate(bad, json_schema("obs"))
+    two = np.array([0, 1], np.int32)
+    turns = decode_message(encode(Header(RUN, 0, 1, WORLD, 0, 5), {"mods": two, "views": two, "masks": two,
+                                                                    "turns": two}))
+    jsonschema.validate(turns, json_schema("turns"))
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({**turns, "views": [0, 512]}, json_schema("turns"))
     stats = decode_message(encode(Header(RUN, 0, 0, 3, 0, 5), {"r_used": 0.5, "rejects": 0, "loss": 1.5}))
     jsonschema.validate(stats, json_schema("stats"))  # stats carries extra floats by design
     assert channel_schema(f"srmr/{RUN}/alive/world") is None and channel_schema("srmr/x/elsewhere") is None

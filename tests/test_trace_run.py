@@ -200,6 +200,41 @@ def test_render_rebuilds_the_lattice_and_the_agreement_from_the_trace_alone(trac
     assert "srmr-data" in page.read_text() and "data:image/png;base64," in page.read_text()
 
 
+def test_snapshot_turns_go_as_one_message_per_timestep_and_verify_follows_them(tmp_path):
+    """Snapshot turns: one world/turns message per timestep and one m/<host>/acts answer per module
+    process; verify compares the world's batches and each module's own entries of its process's."""
+    cfg = CFG.replace(shape="3x2", episodes=3, steps=6, activation="snapshot")
+    opts = _opts()
+    result = run_actors(cfg, opts, tmp_path, trace=tmp_path / "run.mcap")
+    assert result.stop_reason == "finished"
+    trace = read_trace(tmp_path / "run.mcap")
+    counts: dict[str, int] = {}
+    for m in trace.messages:
+        counts[m.key] = counts.get(m.key, 0) + 1
+    turns, hosts = keys.world_turns(opts.run), (keys.acts(opts.run, 0), keys.acts(opts.run, 3))
+    assert counts[turns] == counts[hosts[0]] == counts[hosts[1]] == cfg.episodes * cfg.steps
+    assert not any(keys.parse(k)[1] in ("obs", "act") for k in counts)
+    for actor in ("world", "m/0", "m/4"):
+        verdict = verify(trace, actor)
+        assert verdict.identical and verdict.compared > 0, str(verdict)
+    _, wrong = episode_frames(trace, 2)
+    assert wrong == 0
+
+    def second_plus_one(v: bytes) -> bytes:
+        a = np.frombuffer(v, np.int32).copy()
+        a[1] = (a[1] + 1) % 9
+        return a.tobytes()
+
+    _altered(trace, tmp_path / "acts.mcap", hosts[1], 1, 2, "actions", second_plus_one)
+    docs = (msgpack.unpackb(m.payload) for m in trace.messages if m.key == hosts[1])
+    mods = np.frombuffer(next(d["mods"] for d in docs if (d["ep"], d["t"]) == (1, 2)), np.int32)
+    changed = int(mods[1])
+    altered = read_trace(tmp_path / "acts.mcap")
+    d = verify(altered, f"m/{changed}").divergence
+    assert d is not None and (d.key, d.ep, d.t, d.field) == (f"{hosts[1]}[{changed}]", 1, 2, "a")
+    assert verify(altered, f"m/{int(mods[0])}").identical  # its process's other entries are intact
+
+
 def _subscriber(endpoint: str, run: str, expect: int, timeout: float, queue) -> None:
     """Another process: subscribe to the run, then declare the token the replay waits for."""
     async def main() -> list[tuple[str, bytes, int]]:

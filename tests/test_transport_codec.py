@@ -27,7 +27,8 @@ from srmr_actors.transport.codec import (
     decode,
     encode,
 )
-from srmr_actors.transport.messages import ACT, AGREE, CTL, OBS, REWARD, SCHEMAS, STATS
+from srmr_actors.transport.keys import MODULE_KINDS
+from srmr_actors.transport.messages import ACT, ACTS, AGREE, CTL, OBS, REWARD, SCHEMAS, STATS, TURNS
 
 RUN = "run-1"
 LIMITS = {"n_modules": 15}
@@ -39,6 +40,9 @@ VALID_BODIES: dict[str, tuple[Schema, dict[str, Any]]] = {
     "ctl-start": (CTL, {"cmd": "start", "n": 15, "rounds": 10}),
     "obs": (OBS, {"obs": 511, "mask": 0b100000001, "turn": 3}),
     "act": (ACT, {"a": 8}),
+    "turns": (TURNS, {"mods": np.array([14, 2], np.int32), "views": np.array([511, 0], np.int32),
+                      "masks": np.array([0b100000001, 1], np.int32), "turns": np.array([0, 1], np.int32)}),
+    "acts": (ACTS, {"mods": np.array([2, 3], np.int32), "actions": np.array([8, 0], np.int32)}),
     "reward": (
         REWARD,
         {
@@ -223,6 +227,10 @@ def test_episode() -> None:
         (AGREE, dict(VALID_BODIES["agree"][1], e_val=np.array([0.1, np.nan, 0.3]))),
         (AGREE, dict(VALID_BODIES["agree"][1], size=-1)),
         (AGREE, dict(VALID_BODIES["agree"][1], deg=15)),
+        (TURNS, dict(VALID_BODIES["turns"][1], mods=np.array([14, 15], np.int32))),
+        (TURNS, dict(VALID_BODIES["turns"][1], views=np.array([512, 0], np.int32))),
+        (ACTS, dict(VALID_BODIES["acts"][1], actions=np.array([9, 0], np.int32))),
+        (STATS, {"r_used": 0.0, "rejects": 0, "host": -1}),
         (STATS, {"r_used": 0.0, "rejects": -2}),
         (STATS, {"r_used": 0.0, "rejects": 0, "extra": math.inf}),
     ],
@@ -300,7 +308,8 @@ def test_schema_definitions_are_checked() -> None:
 
 
 def test_every_key_kind_has_a_schema() -> None:
-    assert set(SCHEMAS) == {"ctl", "obs", "act", "reward", "agree", "stats"}
+    assert set(SCHEMAS) == {"ctl", "turns", *MODULE_KINDS} == {"ctl", "obs", "act", "turns", "acts", "reward",
+                                                                "agree", "stats"}
 
 
 # --- counting ------------------------------------------------------------------------------------

@@ -16,9 +16,12 @@ def shape_for(modules: int) -> str:
 
 
 def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = False, tls: bool = False,
-          json_path: str | None = None, async_episodes: int = 0) -> None:
+          json_path: str | None = None, async_episodes: int = 0, cases: str | None = None) -> None:
     if json_path is not None and not actors:
         raise ValueError("--json writes the actor figures; add --actors")
+    from .bench_actors import pick_cases
+
+    picked = pick_cases(cases)
     counts = [int(m) for m in modules.split(",") if m.strip()]
     floor = floor_rate()
     print(f"floor kernel (bare cached-softmax decision loop): {floor / 1e6:.2f} M decisions/s")
@@ -37,5 +40,5 @@ def bench(modules: str = "15,100,1000", episodes: int = 2000, actors: bool = Fal
         from .bench_actors import bench_actors
         from .bench_view import bench_view
 
-        bench_actors(tls=tls, json_path=json_path)
+        bench_actors(tls=tls, json_path=json_path, cases=picked)
         bench_view()

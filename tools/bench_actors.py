@@ -18,7 +18,7 @@ from srmr_actors.transport.options import ActorOptions
 from srmr_actors.transport.pingpong import measure_round_trip
 from srmr_actors.transport.skeleton import Pattern, run_skeleton
 
-__all__ = ["CASES", "Case", "bench_actors", "critical_path_exchanges", "measure_case"]
+__all__ = ["CASES", "Case", "bench_actors", "critical_path_exchanges", "measure_case", "pick_cases"]
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,8 @@ class Case:
     name: str
     """As in the JSON's ``case`` field."""
     cfg: RunConfig
+    procs: int | None = None
+    """Module processes of this case (None: the bench's ``procs``)."""
 
 
 def _cases(episodes: int, big_episodes: int, steps: int = 50, rounds: int = 10) -> list[Case]:
@@ -36,10 +38,21 @@ def _cases(episodes: int, big_episodes: int, steps: int = 50, rounds: int = 10) 
         Case("5x3-sequential", base),
         Case("5x3-snapshot", base.replace(activation="snapshot")),
         Case("10x10-sequential", base.replace(shape="10x10", episodes=big_episodes)),
+        # 1,000 module actors: how the cost per decision grows with size
+        Case("40x25-snapshot", base.replace(shape="40x25", activation="snapshot", episodes=big_episodes), procs=4),
     ]
 
 
 CASES = tuple(c.name for c in _cases(1, 1))
+
+
+def pick_cases(names: str | None) -> tuple[str, ...]:
+    """The cases a comma-separated ``--cases`` names (None: every case); ValueError for one unknown."""
+    picked = CASES if names is None else tuple(c.strip() for c in names.split(",") if c.strip())
+    unknown = sorted(set(picked) - set(CASES))
+    if unknown or not picked:
+        raise ValueError(f"bench case {', '.join(unknown) or '(none)'}: use some of {', '.join(CASES)}")
+    return picked
 
 
 def critical_path_exchanges(cfg: RunConfig) -> float:
@@ -112,13 +125,14 @@ def measure_case(case: Case, procs: int, rtt: float, tls: bool = False) -> dict:
 
 
 def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None, *, tls: bool = False,
-                 big_episodes: int = 3, steps: int = 50, rounds: int = 10, pings: int = 2000) -> dict:
+                 big_episodes: int = 3, steps: int = 50, rounds: int = 10, pings: int = 2000,
+                 cases: tuple[str, ...] = CASES) -> dict:
     """Print the actor figures (and write them as JSON to ``json_path``); returns them.
 
     ``tls``: the actor runs and round trips use mutual TLS with the run's access control, as
     ``srmr run --tls`` (certificates made for the bench); the skeletons stay on plain TCP, so
     their ratios include what TLS costs. The defaults are the benchmark; fewer episodes, steps,
-    rounds and pings make a quick check.
+    rounds and pings make a quick check, and ``cases`` a part of it.
     """
     over = " over mutual TLS" if tls else ""
     rtt = _round_trip(pings, tls)
@@ -131,13 +145,16 @@ def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None
           f"{'round ms':>8} {'skel.':>5} {'ratio':>5} {'rnd/RTT':>7} {'msgs/s':>7} {'ep/s':>5} {'dec us':>6}")
     results = []
     for case in _cases(episodes, big_episodes, steps, rounds):
-        r = measure_case(case, procs, rtt, tls)
+        if case.name not in cases:
+            continue
+        r = measure_case(case, case.procs or procs, rtt, tls)
         results.append(r)
         print(f"{r['case']:>17} {r['episode_ms']:>10.1f} {r['skeleton_ms']:>8.1f} {r['ratio_skeleton']:>5.2f} "
               f"{r['critical_path_ms']:>9.1f} {r['ratio']:>5.2f} {r['round_ms']:>8.2f} "
               f"{r['skeleton_round_ms']:>5.2f} {r['round_ratio_skeleton']:>5.2f} {r['round_per_rtt']:>7.1f} "
               f"{r['msgs_per_s']:>7.0f} {r['episodes_per_s']:>5.1f} {r['decision_us']:>6.1f}", flush=True)
     doc = {"rtt_us": rtt * 1e6, "asyncio_rtt_us": artt * 1e6, "procs": procs, "episodes": episodes,
+           "big_episodes": big_episodes,
            "steps": steps, "rounds": rounds, "tls": tls, "cases": results}
     if json_path is not None:
         write_json(json_path, doc)

@@ -46,8 +46,10 @@ def _bench(args: argparse.Namespace) -> int:
 
     if args.tls and not args.actors:
         raise ValueError("--tls times the actor engine over TLS; add --actors")
+    if args.cases is not None and not args.actors:
+        raise ValueError("--cases picks actor cases; add --actors")
     bench(modules=args.modules, episodes=args.episodes, actors=args.actors, tls=args.tls, json_path=args.json,
-          async_episodes=args.async_episodes)
+          async_episodes=args.async_episodes, cases=args.cases)
     return 0
 
 
@@ -257,6 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tls", action="store_true",
                    help="with --actors: every link mutual TLS with access control (certificates made for the bench)")
     p.add_argument("--json", metavar="FILE", help="write the actor figures as JSON (with --actors)")
+    p.add_argument("--cases", metavar="NAMES", default=None,
+                   help="with --actors: only these cases, comma-separated (default: 5x3-sequential, 5x3-snapshot, "
+                        "10x10-sequential, 40x25-snapshot)")
     p.add_argument("--async", dest="async_episodes", type=int, default=0, metavar="E",
                    help="also time an E-episode 5x3 trial with sync and with async agreement in virtual time")
     p.set_defaults(func=_bench)

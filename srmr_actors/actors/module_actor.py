@@ -26,12 +26,12 @@ import numpy as np
 from ..config import RunConfig
 from ..files import module_part, write_atomic
 from ..learning.learner import warm_up
-from ..protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore, ThetaMixing
+from ..protocol import READY_BODY, Agreement, AgreementInbox, ModuleCore, ThetaMixing, answer_turns
 from ..streams import shim_seed
 from ..transport import keys
 from ..transport.bus import Bus, Received
 from ..transport.codec import WORLD, Message, Reject, RejectCounter, SeqGuard, decode
-from ..transport.messages import AGREE, CTL, OBS, REWARD
+from ..transport.messages import AGREE, CTL, OBS, REWARD, TURNS
 from ..transport.network import session_config
 from ..transport.options import ActorOptions
 from ..transport.private import config_digest
@@ -124,8 +124,11 @@ class ModuleActor:
             host.checkpoint(episode=self.ep)  # the last of this process's modules to finish the episode
         host.bus.flush()  # the last round's value goes out before the report that counts it
         sent = self.act_out.sent + self.agree_out.sent + self.stats_out.sent + 1
-        self.stats_out.put(self.core.report(r_used, rejects=host.rejects.total, agree_s=self.agree_s, sent=sent,
-                                            agree_sent=self.agree_out.sent), ep=ep, t=0)
+        report = self.core.report(r_used, rejects=host.rejects.total, agree_s=self.agree_s, sent=sent,
+                                  agree_sent=self.agree_out.sent)
+        if self.mid == host.host_id:  # the process's batched answers count as its host module's messages
+            report["acts_sent"] = float(host.acts_out.sent)
+        self.stats_out.put(report, ep=ep, t=0)
 
     async def _rounds(self, ag: Agreement | ThetaMixing) -> list[float]:
         """The rounds: sync waits for every neighbour's round-k value (deadline: the latest it has);
@@ -153,7 +156,8 @@ class ModuleActor:
 
     def ready(self) -> None:
         """Tell the world this module is subscribed and meshed."""
-        self.stats_out.put(READY_BODY, ep=self.ep, t=0)  # a resumed module is ready for its episode
+        # a resumed module is ready for its episode; the host id names the key of its batched answers
+        self.stats_out.put({**READY_BODY, "host": self.host.host_id}, ep=self.ep, t=0)
 
 
 class OwnValues:
@@ -233,6 +237,11 @@ class ModuleHost:
         self.shim = Shim(parse_delay(opts.delay), opts.loss, rng, opts.per_link) \
             if (opts.delay != "0" or opts.loss > 0) else None
         self.actors = {mid: ModuleActor(mid, self) for mid in ids}
+        self.cores = {mid: actor.core for mid, actor in self.actors.items()}
+        self.host_id = min(ids)
+        """The process's answers to a batch of turns go as one message on ``m/<host_id>/acts``."""
+        self.acts_out = bus.publisher(keys.acts(opts.run, self.host_id), src=self.host_id, run=opts.run)
+        self.turns_in = bus.subscribe(keys.world_turns(opts.run), on_thread=self._answer_turns)
         self.inbox = AgreementInbox(cfg)
         self.own_values = OwnValues(opts.run)
         self.mixed: set[int] = set()
@@ -246,6 +255,29 @@ class ModuleHost:
     @property
     def min_ep(self) -> int:
         return min(a.ep for a in self.actors.values())
+
+    def on_turns(self, rec: Received) -> None:
+        """Answer the hosted modules' turns of one batch at once, in one message."""
+        floor = self.min_ep
+        try:
+            m = decode(rec.payload, TURNS, run=self.opts.run, senders={WORLD}, min_ep=floor, max_ep=floor + 1,
+                       limits={"n_modules": self.n_modules})
+            self.bounds.turns(m)
+            self.seqs.check(rec.key, m)
+        except Reject as exc:
+            self.rejects.add(exc, rec.key)
+            return
+        body, refused = answer_turns(self.cores, m.ep, m.t, m.body)
+        for exc in refused:
+            self.rejects.add(exc, rec.key)
+        if body is not None:
+            self.acts_out.put(body, ep=m.ep, t=m.t)
+
+    def _answer_turns(self, rec: Received) -> bool:
+        """On zenoh's thread, like a single turn (:meth:`ModuleActor._answer`)."""
+        with self.lock:
+            self.on_turns(rec)
+        return True
 
     async def serve_agree(self) -> None:
         """File each value into the inbox, decoded once and only if a hosted module mixes its sender's

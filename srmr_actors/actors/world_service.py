@@ -24,12 +24,12 @@ import numpy as np
 from world import Lattice
 
 from ..config import RunConfig
-from ..protocol import WorldEpisode, end_body, start_body, stop_body
+from ..protocol import Ask, WorldEpisode, end_body, start_body, stop_body, turns_body
 from ..streams import world_rng
 from ..transport import keys
 from ..transport.bus import Bus, Outbox, Received
 from ..transport.codec import WORLD, Reject, RejectCounter, SeqGuard, decode
-from ..transport.messages import ACT, STATS
+from ..transport.messages import ACT, ACTS, STATS
 from ..transport.network import session_config
 from ..transport.options import ActorOptions
 from ..transport.private import config_digest
@@ -38,9 +38,16 @@ from .metrics import EpisodeRecord
 from .resume import ResumePoint, restore_world
 from .waiting import wait_until
 
-__all__ = ["WorldService", "module_ranges", "serve_world"]
+__all__ = ["BARRIER_PER_MODULE_S", "BARRIER_SLACK", "WorldService", "module_ranges", "serve_world"]
 
 log = logging.getLogger("srmr.world")
+
+BARRIER_SLACK = 3.0
+"""The end-of-episode barrier waits at least this many times the longest any earlier episode of the
+run needed (and never less than ``--barrier-deadline``): its deadline follows the run's size."""
+BARRIER_PER_MODULE_S = 0.06
+"""Before any barrier is measured, it waits at least this per module: three times what a 1,000-module
+robot's agreement and update took on 2 cores (17-19 s an episode, snapshot turns, 4 processes)."""
 
 
 def module_ranges(ids) -> str:
@@ -87,6 +94,8 @@ class WorldService:
         self.seqs = SeqGuard()
         self.bounds = opts.wire_bounds(cfg)
         self.records: list[EpisodeRecord] = []
+        self.longest_barrier = 0.0
+        """The longest wait at the end-of-episode barrier so far, seconds."""
         self.stop_reason = ""
         self.stopping = False
         self.deaths: dict[int, dict] = {}
@@ -95,11 +104,17 @@ class WorldService:
         reported; with ``agree_sent``, what makes metrics.csv's counts per episode."""
         self.agree_sent: dict[int, int] = {}
         self.module_rejects: dict[int, int] = {}
+        self.acts_sent: dict[int, int] = {}
+        """ACTS messages each module process has sent, by its host id, as it last reported."""
+        self.host_of: dict[int, int] = {}
+        """module -> the host id its ready report named: the only ``m/<host>/acts`` key its answers come on."""
         run = opts.run
         self.ctl = bus.publisher(keys.world_ctl(run), src=WORLD, run=run)
         self.obs_out: list[Outbox] = [bus.publisher(keys.obs(run, i), src=WORLD, run=run) for i in range(self.n)]
+        self.turns_out = bus.publisher(keys.world_turns(run), src=WORLD, run=run)
         self.reward_out: list[Outbox] = [bus.publisher(keys.reward(run, i), src=WORLD, run=run) for i in range(self.n)]
         self.acts = bus.subscribe(keys.module_wildcard(run, "act"), on_thread=self._on_act_thread)
+        self.batch_acts = bus.subscribe(keys.module_wildcard(run, "acts"), on_thread=self._on_acts_thread)
         self.stats = bus.subscribe(keys.module_wildcard(run, "stats"))
         self.presence = bus.watch_liveliness(keys.alive_modules(run))
         self.frames = FrameFeed(bus, run, self.shape.terrain)
@@ -126,12 +141,46 @@ class WorldService:
             return False
         return True
 
+    def on_acts(self, key: str, payload: bytes) -> bool:
+        """A module process's answers to a batch: all taken, or (one not its own, or not awaited) none."""
+        try:
+            host = self._sender(key)
+            m = decode(payload, ACTS, run=self.opts.run, senders={host}, min_ep=self.ep, max_ep=self.ep + 1,
+                       limits={"n_modules": self.n})
+            mods = m.body["mods"].tolist()
+            strangers = [i for i in mods if self.host_of.get(i) != host]
+            if strangers:
+                raise Reject("sender", f"{module_ranges(strangers)} not hosted by the process of module {host}")
+            if m.ep != self.ep or self.playing is None:
+                raise Reject("episode", f"answers for (ep {m.ep}, t {m.t}) are not awaited")
+            self.seqs.check(key, m)
+            self.playing.answer_many(mods, m.t, m.body["actions"].tolist())
+        except (Reject, ValueError) as exc:
+            self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), key)
+            return False
+        return True
+
     def _on_act_thread(self, rec: Received) -> bool:
         """On zenoh's thread: take the answer and, when it completes the batch, ask the next one."""
         with self.lock:
             if self.on_act(rec.key, rec.payload) and not self.playing.timed and self.playing.answered:
                 self._advance()
         return True
+
+    def _on_acts_thread(self, rec: Received) -> bool:
+        with self.lock:
+            if self.on_acts(rec.key, rec.payload) and not self.playing.timed and self.playing.answered:
+                self._advance()
+        return True
+
+    def _send(self, asks: list[Ask]) -> None:
+        """A batch on the wire: one TURNS message, or a batch of one as its module's OBS."""
+        body = turns_body(asks)
+        if body is not None:
+            self.turns_out.put(body, ep=self.ep, t=asks[0].t)
+            return
+        for ask in asks:
+            self.obs_out[ask.module].put(ask.body, ep=self.ep, t=ask.t)
 
     def _advance(self) -> None:
         """With the lock held: apply the batch's answers and send the next batch, or say the episode is played."""
@@ -142,8 +191,7 @@ class WorldService:
             return
         self._batch += 1
         self._batch_sent = time.monotonic()
-        for ask in asks:
-            self.obs_out[ask.module].put(ask.body, ep=self.ep, t=ask.t)
+        self._send(asks)
 
     async def serve_stats(self) -> None:
         async for rec in self.stats:
@@ -156,6 +204,9 @@ class WorldService:
             except (Reject, ValueError) as exc:
                 self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
                 continue
+            if "host" in m.body:
+                with self.lock:
+                    self.host_of[mid] = m.body["host"]
             if m.ep == self.ep:
                 self.reports[mid] = m.body
                 self.module_rejects[mid] = m.body["rejects"]
@@ -202,8 +253,7 @@ class WorldService:
                     asks = episode.next_asks()
                 if asks is None:
                     return
-                for ask in asks:
-                    self.obs_out[ask.module].put(ask.body, ep=self.ep, t=ask.t)
+                self._send(asks)
                 tick += 1
                 await asyncio.sleep(max(0.0, start + tick * self.opts.free_tick - loop.time()))
         self._loop, self._played = loop, asyncio.Event()
@@ -262,15 +312,21 @@ class WorldService:
         for rw in rewards:
             self.reward_out[rw.module].put(rw.body, ep=self.ep, t=cfg.steps)
         waiting = set(self.alive)
-        if not await self._until(lambda: set(self.reports) >= (waiting & self.alive), self.opts.barrier_deadline):
+        deadline = self.barrier_deadline
+        t_barrier = time.perf_counter()
+        if not await self._until(lambda: set(self.reports) >= (waiting & self.alive), deadline):
             late = sorted((waiting & self.alive) - set(self.reports))
             raise TimeoutError(f"world: {module_ranges(late)} sent no end-of-episode report for episode {self.ep} "
-                               f"within {self.opts.barrier_deadline}s")
+                               f"within {deadline:g}s")
+        self.longest_barrier = max(self.longest_barrier, time.perf_counter() - t_barrier)
         self.ctl.put(end_body(reward), ep=self.ep, t=cfg.steps)
         reports = list(self.reports.values())
         sent = {mid: int(rep.get("sent", 0)) for mid, rep in self.reports.items()}
         agree_sent = {mid: int(rep.get("agree_sent", 0)) for mid, rep in self.reports.items()}
+        acts_sent = {mid: int(rep["acts_sent"]) for mid, rep in self.reports.items() if "acts_sent" in rep}
         module_msgs = sum(k - self.module_sent.get(mid, 1) for mid, k in sent.items())  # 1: its ready report
+        module_msgs += sum(k - self.acts_sent.get(mid, 0) for mid, k in acts_sent.items())
+        self.acts_sent.update(acts_sent)
         agree_msgs = sum(k - self.agree_sent.get(mid, 0) for mid, k in agree_sent.items())
         self.module_sent.update(sent)
         self.agree_sent.update(agree_sent)
@@ -285,13 +341,22 @@ class WorldService:
         self.ep += 1
         return rec
 
+    @property
+    def barrier_deadline(self) -> float:
+        """Seconds this episode's barrier waits: ``--barrier-deadline``, or more for a large robot:
+        BARRIER_SLACK times the longest barrier so far, or (before one is measured) BARRIER_PER_MODULE_S
+        per module."""
+        measured = BARRIER_SLACK * self.longest_barrier if self.longest_barrier else BARRIER_PER_MODULE_S * self.n
+        return max(self.opts.barrier_deadline, round(measured, 1))
+
     def stop(self, reason: str) -> None:
         self.stopping = True
         self.ctl.put(stop_body(reason), ep=self.ep, t=0)
 
     @property
     def messages_sent(self) -> int:
-        return self.ctl.sent + sum(o.sent for o in self.obs_out) + sum(o.sent for o in self.reward_out)
+        return (self.ctl.sent + self.turns_out.sent + sum(o.sent for o in self.obs_out)
+                + sum(o.sent for o in self.reward_out))
 
 
 async def serve_world(cfg: RunConfig, opts: ActorOptions, on_episode=None,

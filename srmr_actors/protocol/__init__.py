@@ -6,7 +6,7 @@ the tests drive the very same objects offline (docs/DESIGN.md §5, §6).
 
 from .activation import ACTIVATIONS, Activation, Free, Sequential, Snapshot
 from .inbox import AgreementInbox, body_to_theta, body_to_vector, table_size, theta_to_body, vector_to_body
-from .module_episode import READY_BODY, Agreement, ModuleCore, ThetaMixing
+from .module_episode import READY_BODY, Agreement, ModuleCore, ThetaMixing, answer_turns
 from .offline import play
 from .world_episode import (
     ALL_LEGAL,
@@ -17,11 +17,12 @@ from .world_episode import (
     skip_episodes,
     start_body,
     stop_body,
+    turns_body,
 )
 
 __all__ = [
     "ACTIVATIONS", "ALL_LEGAL", "READY_BODY", "Activation", "Agreement", "AgreementInbox", "Ask", "Free",
-    "ModuleCore", "Reward", "Sequential", "Snapshot", "ThetaMixing", "WorldEpisode", "body_to_theta",
+    "ModuleCore", "Reward", "Sequential", "Snapshot", "ThetaMixing", "WorldEpisode", "answer_turns", "body_to_theta",
     "body_to_vector", "end_body", "play", "skip_episodes", "start_body", "stop_body", "table_size", "theta_to_body",
-    "vector_to_body",
+    "turns_body", "vector_to_body",
 ]

@@ -8,6 +8,8 @@ waits, sends or reads a clock; the module actor over Zenoh and trace verify driv
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from world.actions import bits_mask
@@ -19,7 +21,7 @@ from ..learning.learner import AgreementState, ModuleLearner, RobustPushSum, epi
 from .inbox import AgreementInbox, table_size, theta_to_body, vector_to_body
 from .reject import Reject
 
-__all__ = ["Agreement", "ModuleCore", "READY_BODY", "ThetaMixing"]
+__all__ = ["Agreement", "ModuleCore", "READY_BODY", "ThetaMixing", "answer_turns"]
 
 READY_BODY = {"r_used": 0.0, "rejects": 0, "ready": 1.0}
 """The stats message that tells the world a module is subscribed and meshed."""
@@ -227,3 +229,23 @@ class ModuleCore:
         return {"r_used": r_used, "rejects": rejects, "agree_s": agree_s, "sent": float(sent),
                 "agree_sent": float(agree_sent), "decisions": float(self.learner.decisions)}
 
+
+
+def answer_turns(cores: Mapping[int, ModuleCore], ep: int, t: int, turns: dict) -> tuple[dict | None, list[Reject]]:
+    """A process's ACTS body answering the TURNS body ``turns`` of (ep, t) for the modules of
+    ``cores`` it names (None: it names none of them, or none could answer), and the refusals of
+    the turns that could not be answered (each as :meth:`ModuleCore.act` refused it)."""
+    mods, actions, refused = [], [], []
+    for i, view, mask, turn in zip(turns["mods"].tolist(), turns["views"].tolist(), turns["masks"].tolist(),
+                                   turns["turns"].tolist()):
+        core = cores.get(i)
+        if core is None:
+            continue
+        try:
+            actions.append(core.act(ep, t, {"obs": view, "mask": mask, "turn": turn})["a"])
+        except Reject as exc:
+            refused.append(exc)
+            continue
+        mods.append(i)
+    body = {"mods": np.array(mods, np.int32), "actions": np.array(actions, np.int32)} if mods else None
+    return body, refused

@@ -20,7 +20,7 @@ from .activation import ACTIVATIONS, Ask
 from .reject import Reject
 
 __all__ = ["ALL_LEGAL", "Ask", "Reward", "WorldEpisode", "end_body", "skip_episodes", "start_body",
-           "stop_body"]
+           "stop_body", "turns_body"]
 
 ALL_LEGAL = (1 << N_ACTIONS) - 1
 """The wire mask with every action legal (bit a is action a): what a module gets without pre-screening."""
@@ -46,6 +46,17 @@ def end_body(reward: float) -> dict:
 def stop_body(reason: str) -> dict:
     """world/ctl: the run is over, and why."""
     return {"cmd": "stop", "reason": reason[:200]}
+
+
+def turns_body(asks: list[Ask]) -> dict | None:
+    """The body of the one TURNS message that sends a batch of asks (all of one timestep), or None
+    for a batch of one, which goes as its module's OBS: as cheap, and read by one process only."""
+    if len(asks) < 2:
+        return None
+    return {"mods": np.array([a.module for a in asks], np.int32),
+            "views": np.array([a.body["obs"] for a in asks], np.int32),
+            "masks": np.array([a.body["mask"] for a in asks], np.int32),
+            "turns": np.array([a.body["turn"] for a in asks], np.int32)}
 
 
 def skip_episodes(cfg: RunConfig, rng: np.random.Generator, count: int) -> None:
@@ -93,6 +104,14 @@ class WorldEpisode:
         del self.awaiting[module]
         self.answers[module] = action
         self.arrived.append(module)
+
+    def answer_many(self, modules: list[int], t: int, actions: list[int]) -> None:
+        """Take a batch's answers (a module process's ACTS): all of them, or, if any is not awaited
+        (or a module is named twice), none and Reject."""
+        if len(set(modules)) != len(modules) or any(self.awaiting.get(i) != t for i in modules):
+            raise Reject("episode", f"answers for (ep {self.episode}, t {t}) are not all awaited")
+        for i, a in zip(modules, actions):
+            self.answer(i, t, a)
 
     @property
     def answered(self) -> bool:

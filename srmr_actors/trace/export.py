@@ -60,9 +60,9 @@ def _lattice_images(trace: Trace) -> Iterator[tuple[int, bytes]]:
     starts: dict[tuple[int, int], int] = {}
     for m in trace.messages:
         kind = keys.parse(m.key)[1] if m.key.startswith("srmr/") else None
-        head = peek(m.payload) if kind in ("obs", "reward") else None
+        head = peek(m.payload) if kind in ("obs", "turns", "reward") else None
         if head is not None:
-            t = head.t if kind == "obs" else -1
+            t = -1 if kind == "reward" else head.t
             starts.setdefault((head.ep, t), m.log_ns)
     terrain = trace.config.final_shape.terrain
     for ep in episodes(trace):

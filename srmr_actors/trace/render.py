@@ -2,7 +2,7 @@
 
 Observations carry no positions, so the lattice is rebuilt by the world's own protocol object
 (:class:`~srmr_actors.protocol.WorldEpisode`, with the recorded config and seed), fed the recorded
-actions (``m/<id>/act``). That is exact for sequential and snapshot activation; free activation
+actions (``m/<id>/act``, and the entries of ``m/<host>/acts``). That is exact for sequential and snapshot activation; free activation
 applies answers in arrival order on wall-clock ticks and is refused. The rebuilt end positions are
 checked against the ``pos`` the world sent in each module's reward message.
 """
@@ -18,19 +18,21 @@ from srmr_actors.protocol import WorldEpisode, play, skip_episodes
 from srmr_actors.streams import world_rng
 from srmr_actors.transport import keys
 from srmr_actors.transport.codec import WORLD, Reject, decode
-from srmr_actors.transport.messages import ACT, AGREE, OBS, REWARD
+from srmr_actors.transport.messages import ACT, ACTS, AGREE, OBS, REWARD, STATS, TURNS
 
+from .answers import recorded_answers
 from .reader import Trace
 
 __all__ = ["Convergence", "convergence", "convergence_png", "episode_frames", "episodes"]
 
 
 def _decoded(trace: Trace, kind: str, schema, n: int):
-    """(module id, message) of every valid recorded message of ``kind``, in recorded order."""
+    """(module id, message) of every valid recorded message of ``kind``, in recorded order (module
+    id None for the world's ``turns``)."""
     for m in trace.messages:
         try:
             run, k, mid = keys.parse(m.key)
-            if k != kind or mid is None or mid >= n:
+            if k != kind or (mid is None and kind != "turns") or (mid is not None and mid >= n):
                 continue
             yield mid, decode(m.payload, schema, run=run, senders=range(WORLD, n), limits={"n_modules": n})
         except (ValueError, Reject):
@@ -40,9 +42,15 @@ def _decoded(trace: Trace, kind: str, schema, n: int):
 def episodes(trace: Trace) -> list[int]:
     """Episodes with at least one recorded observation or agreement message."""
     n = trace.config.n_modules
-    seen = {msg.ep for _, msg in _decoded(trace, "obs", OBS, n)}
+    seen = {msg.ep for _, msg in _asked(trace, n)}
     seen |= {msg.ep for _, msg in _decoded(trace, "agree", AGREE, n)}
     return sorted(seen)
+
+
+def _asked(trace: Trace, n: int):
+    """The recorded observations: single OBS messages and batches of turns."""
+    yield from _decoded(trace, "obs", OBS, n)
+    yield from _decoded(trace, "turns", TURNS, n)
 
 
 def episode_frames(trace: Trace, episode: int) -> tuple[list[np.ndarray], int]:
@@ -53,13 +61,15 @@ def episode_frames(trace: Trace, episode: int) -> tuple[list[np.ndarray], int]:
     """
     cfg = trace.config
     n = cfg.n_modules
-    if not any(msg.ep == episode for _, msg in _decoded(trace, "obs", OBS, n)):
+    if not any(msg.ep == episode for _, msg in _asked(trace, n)):
         raise ValueError(f"episode {episode} has no recorded observations; episodes in the trace: "
                          f"{episodes(trace)}")
     acts: dict[tuple[int, int], int] = {}
-    for mid, msg in _decoded(trace, "act", ACT, n):
-        if msg.ep == episode and msg.src == mid:
-            acts.setdefault((mid, msg.t), msg.body["a"])
+    answers = [(kind, mid, msg) for kind, schema in (("act", ACT), ("acts", ACTS), ("stats", STATS))
+               for mid, msg in _decoded(trace, kind, schema, n)]
+    for a in recorded_answers(answers):
+        if a.ep == episode:
+            acts.setdefault((a.module, a.t), a.action)
     rng = world_rng(cfg.seed)
     skip_episodes(cfg, rng, episode)
     frames: list[np.ndarray] = []

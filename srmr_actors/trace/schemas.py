@@ -26,6 +26,9 @@ _ABOUT = {
     "ctl": "World control: episode start and end (with the global reward), or stop (with a reason).",
     "obs": "The world asks a module to act: its observation index, legal-action bit mask and turn.",
     "act": "A module's chosen action, 0..8 in world.ACTIONS order.",
+    "turns": "A batch of turns of one timestep (snapshot, free activation): the asked modules with their "
+             "observation indices, legal-action bit masks and turns, read by every module process.",
+    "acts": "A module process's answers to one batch of turns: its asked modules and their actions.",
     "reward": "End of episode, per module: local reward (cells eastward), neighbours and their degrees, "
               "live module count, final cell and the neighbours' cells (flat x, y pairs).",
     "agree": "One agreement round: sender degree, reward estimate, push-sum weight, and the sparse "

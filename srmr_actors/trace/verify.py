@@ -30,15 +30,18 @@ from srmr_actors.protocol import (
     Ask,
     ModuleCore,
     WorldEpisode,
+    answer_turns,
     end_body,
     play,
     start_body,
     stop_body,
+    turns_body,
 )
 from srmr_actors.streams import world_rng
 from srmr_actors.transport import keys
 from srmr_actors.transport.codec import (
     HEADER_FIELDS,
+    SCHEMA_VERSION,
     WORLD,
     ArrayType,
     Header,
@@ -49,6 +52,7 @@ from srmr_actors.transport.codec import (
 )
 from srmr_actors.transport.messages import SCHEMAS
 
+from .answers import Answer, hosts, recorded_answers
 from .header import unpack
 from .reader import Trace
 
@@ -56,11 +60,12 @@ __all__ = ["NOT_COMPARED", "Divergence", "Verdict", "verify"]
 
 NOT_COMPARED: dict[str, tuple[str, ...]] = {
     "*": ("stamp",),
-    "stats": ("agree_s", "rejects"),
+    "stats": ("agree_s", "rejects", "host", "acts_sent"),
 }
 """Fields left out of the comparison, per key kind: the sender's wall clock (every message), the
-agreement wall time, and the reject count of the module's whole process (it depends on traffic to
-the other modules of that process)."""
+agreement wall time, and what belongs to the module's whole process: its reject count (it depends
+on traffic to the other modules of that process), its host id and its count of batched answers.
+A module's own entries of its process's ACTS messages are compared, as ``<acts key>[<module>]``."""
 
 @dataclass(frozen=True)
 class Divergence:
@@ -113,6 +118,31 @@ class _Rec(NamedTuple):
     """Schema-checked, as a receiver would see it (None when a receiver would reject it)."""
 
 
+def _entry_key(run: str, host: int, mid: int) -> str:
+    """What verify calls module mid's entries of the ACTS messages of host ``host``."""
+    return f"{keys.acts(run, host)}[{mid}]"
+
+
+def _entries(run: str, answers: list[Answer]) -> list[_Rec]:
+    """Each batched answer as a message of its own, numbered per module: what a module's
+    re-execution is compared with."""
+    seq: dict[str, int] = {}
+    out = []
+    for a in answers:
+        if a.host is None:
+            continue
+        key = _entry_key(run, a.host, a.module)
+        seq[key] = seq.get(key, -1) + 1
+        doc = {"v": SCHEMA_VERSION, "run": run, "ep": a.ep, "t": a.t, "src": a.module, "seq": seq[key], "stamp": 0,
+               "a": a.action}
+        out.append(_Rec(key, "act", a.module, doc, None))
+    return out
+
+
+def _triples(recs: list[_Rec]) -> list[tuple[str, int | None, Message]]:
+    return [(r.kind, r.mid, r.msg) for r in recs if r.msg is not None]
+
+
 def _index(trace: Trace, run: str, n: int) -> list[_Rec]:
     senders = range(WORLD, n)
     out = []
@@ -161,9 +191,8 @@ def complete_episodes(recs: list[_Rec], cfg: RunConfig) -> int:
 def _world(recs: list[_Rec], cfg: RunConfig, run: str, episodes: int) -> _Outbox:
     """The world's messages, re-executed by the protocol's WorldEpisode from the recorded actions."""
     acts: dict[tuple[int, int, int], int] = {}
-    for r in recs:
-        if r.kind == "act" and r.msg is not None and r.msg.src == r.mid:
-            acts.setdefault((r.msg.src, r.msg.ep, r.msg.t), r.msg.body["a"])
+    for a in recorded_answers(_triples(recs)):
+        acts.setdefault((a.module, a.ep, a.t), a.action)
     n = cfg.n_modules
     out = _Outbox(run)
     rng = world_rng(cfg.seed)
@@ -172,11 +201,15 @@ def _world(recs: list[_Rec], cfg: RunConfig, run: str, episodes: int) -> _Outbox
         out.put(ctl, WORLD, start_body(n, cfg.rounds), ep=ep, t=0)
         episode = WorldEpisode(cfg, ep, rng, alive=range(n))
 
-        def answer(ask: Ask, ep: int = ep) -> int | None:
-            out.put(keys.obs(run, ask.module), WORLD, ask.body, ep=ep, t=ask.t)
-            return acts.get((ask.module, ep, ask.t))
+        def send(asks: list[Ask], ep: int = ep) -> None:
+            body = turns_body(asks)
+            if body is not None:
+                out.put(keys.world_turns(run), WORLD, body, ep=ep, t=asks[0].t)
+                return
+            for ask in asks:
+                out.put(keys.obs(run, ask.module), WORLD, ask.body, ep=ep, t=ask.t)
 
-        play(episode, answer)
+        play(episode, lambda ask, ep=ep: acts.get((ask.module, ep, ask.t)), send)
         rewards, reward = episode.rewards()
         for rw in rewards:
             out.put(keys.reward(run, rw.module), WORLD, rw.body, ep=ep, t=cfg.steps)
@@ -205,13 +238,18 @@ def _module(recs: list[_Rec], cfg: RunConfig, run: str, mid: int, episodes: int)
                 inbox.add(r.msg.ep, r.msg.src, r.msg.t, r.msg.body)
     out = _Outbox(run)
     k_act, k_agree, k_stats = keys.act(run, mid), keys.agree(run, mid), keys.stats(run, mid)
+    k_entry = _entry_key(run, hosts(_triples(recs)).get(mid, mid), mid)
     out.put(k_stats, mid, READY_BODY, ep=0, t=0)
     for r in recs:
         m = r.msg
-        if r.mid != mid or m is None or m.src != WORLD or not core.episode <= m.ep < episodes:
+        if (r.mid != mid and r.kind != "turns") or m is None or m.src != WORLD or not core.episode <= m.ep < episodes:
             continue
         try:
-            if r.kind == "obs":
+            if r.kind == "turns":
+                body, _ = answer_turns({mid: core}, m.ep, m.t, m.body)
+                if body is not None:
+                    out.put(k_entry, mid, {"a": int(body["actions"][0])}, ep=m.ep, t=m.t)
+            elif r.kind == "obs":
                 out.put(k_act, mid, core.act(m.ep, m.t, m.body), ep=m.ep, t=m.t)
             elif r.kind == "reward":
                 agreement = core.agreement(m.ep, m.body)
@@ -330,4 +368,5 @@ def verify(trace: Trace, actor: str = "world") -> Verdict:
     if actor == "world":
         return _compare(recs, _world(recs, cfg, run, episodes), WORLD, actor, episodes, notes)
     mid = int(tail)
-    return _compare(recs, _module(recs, cfg, run, mid, episodes), mid, actor, episodes, notes)
+    entries = _entries(run, recorded_answers(_triples(recs)))
+    return _compare(recs + entries, _module(recs, cfg, run, mid, episodes), mid, actor, episodes, notes)

@@ -7,10 +7,10 @@ came in on, so every process of a run carries the same rules for every role, and
 valid credentials still cannot make anyone accept its puts on another role's keys. What each role
 may put or declare a token on:
 
-- ``world``: ``world/ctl``, every module's ``obs`` and ``reward``, the live view's frames; tokens
+- ``world``: ``world/ctl``, ``world/turns``, every module's ``obs`` and ``reward``, the live view's frames; tokens
   ``alive/world`` and its config digest ``alive/config/<digest>``;
 - ``modules-…`` (TLS: one per process, its own modules' keys) or ``modules`` (usernames: any
-  module's): ``act``, ``agree`` and ``stats``; tokens ``alive/m/<id>``;
+  module's): ``act``, ``acts``, ``agree`` and ``stats``; tokens ``alive/m/<id>``;
 - ``replay``: every key of the run (it re-publishes a recorded run);
 - ``router``: everything, since all it delivers comes from others; it applies the same rules
   on its own ingress, so in a star the check happens at the router;
@@ -36,7 +36,7 @@ __all__ = ["Grant", "access_control", "role_grants", "tls_access", "run_access",
 _SUBSCRIBE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 _ALL = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
         "liveliness_token", "liveliness_query", "declare_liveliness_subscriber"]
-_WORLD_PUTS = ("world/ctl", "m/*/obs", "m/*/reward", "@view/frame")
+_WORLD_PUTS = ("world/ctl", "world/turns", "m/*/obs", "m/*/reward", "@view/frame")
 _WORLD_TOKENS = ("alive/world", "alive/config/*")
 _MODULE_PUTS = tuple(kind for kind in MODULE_KINDS if kind not in ("obs", "reward"))
 

@@ -14,6 +14,7 @@ __all__ = [
     "Kind",
     "ModuleKind",
     "act",
+    "acts",
     "agree",
     "alive_module",
     "alive_modules",
@@ -31,13 +32,14 @@ __all__ = [
     "world_configs",
     "view_frames",
     "world_ctl",
+    "world_turns",
 ]
 
-ModuleKind = Literal["obs", "act", "reward", "agree", "stats"]
+ModuleKind = Literal["obs", "act", "acts", "reward", "agree", "stats"]
 MODULE_KINDS: tuple[ModuleKind, ...] = get_args(ModuleKind)
 """Kinds published per module, under ``srmr/<run>/m/<id>/<kind>``."""
 
-Kind = Literal[ModuleKind, "ctl", "alive"]
+Kind = Literal[ModuleKind, "ctl", "turns", "alive"]
 """What a key carries; ``alive`` keys are liveliness tokens (module id None for the world's)."""
 
 _MODULE_KIND: dict[str, ModuleKind] = {kind: kind for kind in MODULE_KINDS}
@@ -70,6 +72,12 @@ def world_ctl(run: str) -> str:
     return f"{_ROOT}/{check_run(run)}/world/ctl"
 
 
+def world_turns(run: str) -> str:
+    """A batch of turns (snapshot and free activation): every asked module's observation, legal mask
+    and turn in one message that each module process reads, instead of one ``obs`` per module."""
+    return f"{_ROOT}/{check_run(run)}/world/turns"
+
+
 def obs(run: str, mid: int) -> str:
     """Observation, legal mask and turn for module ``mid``, published by the world."""
     return _module_key(run, mid, "obs")
@@ -78,6 +86,11 @@ def obs(run: str, mid: int) -> str:
 def act(run: str, mid: int) -> str:
     """Module ``mid``'s chosen action."""
     return _module_key(run, mid, "act")
+
+
+def acts(run: str, mid: int) -> str:
+    """A module process's answers to one batch of turns, under its first module's id ``mid``."""
+    return _module_key(run, mid, "acts")
 
 
 def reward(run: str, mid: int) -> str:
@@ -154,6 +167,8 @@ def parse(key: str) -> tuple[str, Kind, int | None]:
     run, rest = parts[1], parts[2:]
     if rest == ["world", "ctl"]:
         return run, "ctl", None
+    if rest == ["world", "turns"]:
+        return run, "turns", None
     if rest == ["alive", "world"]:
         return run, "alive", None
     if len(rest) == 3 and rest[:2] == ["alive", "m"] and _MODULE_ID.fullmatch(rest[2]):
@@ -161,6 +176,6 @@ def parse(key: str) -> tuple[str, Kind, int | None]:
     if len(rest) == 3 and rest[0] == "m" and _MODULE_ID.fullmatch(rest[1]) and rest[2] in _MODULE_KIND:
         return run, _MODULE_KIND[rest[2]], int(rest[1])
     raise ValueError(
-        f"key {key!r} is not a srmr key; expected world/ctl, alive/world, alive/m/<id> "
+        f"key {key!r} is not a srmr key; expected world/ctl, world/turns, alive/world, alive/m/<id> "
         f"or m/<id>/<kind> with kind in {MODULE_KINDS} after 'srmr/<run>/'"
     )

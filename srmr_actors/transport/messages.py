@@ -21,7 +21,8 @@ from world.observation import N_OBS_SUPPORT
 from .codec import F64_ARRAY, I32_ARRAY, Field, Reject, Schema, array_range
 from .keys import Kind
 
-__all__ = ["ACT", "AGREE", "CTL", "N_ACTIONS", "N_OBS", "OBS", "REWARD", "SCHEMAS", "STATS", "WireBounds"]
+__all__ = ["ACT", "ACTS", "AGREE", "CTL", "N_ACTIONS", "N_OBS", "OBS", "REWARD", "SCHEMAS", "STATS", "TURNS",
+           "WireBounds"]
 
 N_OBS = N_OBS_SUPPORT
 """Observation indices a message may carry: up to 512 with the support bit (docs/DESIGN.md §2)."""
@@ -49,6 +50,28 @@ OBS = Schema(
 
 ACT = Schema({"a": Field(int, lo=0, hi=N_ACTIONS)})
 """A module's chosen action."""
+
+TURNS = Schema(
+    {
+        "mods": Field(I32_ARRAY, lo=0, hi="n_modules"),
+        "views": Field(I32_ARRAY, lo=0, hi=N_OBS),
+        "masks": Field(I32_ARRAY, lo=0, hi=1 << N_ACTIONS),
+        "turns": Field(I32_ARRAY, lo=0, hi="n_modules"),
+    },
+    same_length=(("mods", "views", "masks", "turns"),),
+)
+"""A batch of turns in one message (snapshot and free activation): entry j asks module ``mods[j]``
+what OBS would ask it, ``views[j]`` being its observation. Every module process reads it."""
+
+ACTS = Schema(
+    {
+        "mods": Field(I32_ARRAY, lo=0, hi="n_modules"),
+        "actions": Field(I32_ARRAY, lo=0, hi=N_ACTIONS),
+    },
+    same_length=(("mods", "actions"),),
+)
+"""A module process's answers to one TURNS batch: ``actions[j]`` is module ``mods[j]``'s, each one
+of the process's own modules (the world knows which from their ready reports' ``host``)."""
 
 REWARD = Schema(
     {
@@ -81,14 +104,18 @@ AGREE = Schema(
 (flat indices of the non-zero entries of a table of ``size`` entries, with their values) and, when
 the modules agree on their count, the sender's count share ``c``."""
 
-STATS = Schema({"r_used": Field(float), "rejects": Field(int, lo=0)}, extra=Field(float))
-"""A module's episode summary: the reward its update used, its reject count, any extra floats."""
+STATS = Schema({"r_used": Field(float), "rejects": Field(int, lo=0), "host": Field(int, lo=0, optional=True)},
+               extra=Field(float))
+"""A module's episode summary: the reward its update used, its reject count, any extra floats. A
+ready report names its process's ``host`` id, the key its batched answers come on (``m/<host>/acts``)."""
 
 SCHEMAS: Mapping[Kind, Schema] = MappingProxyType(
     {
         "ctl": CTL,
         "obs": OBS,
         "act": ACT,
+        "turns": TURNS,
+        "acts": ACTS,
         "reward": REWARD,
         "agree": AGREE,
         "stats": STATS,
@@ -175,3 +202,11 @@ class WireBounds:
             raise Reject("range", f"timestep {msg.t} > T={self.steps}")
         if msg.body["turn"] >= self.n_modules:
             raise Reject("range", f"turn {msg.body['turn']} >= {self.n_modules} modules")
+
+    def turns(self, msg) -> None:
+        """The schema bounds the turns by the module count already; a batch names each module once."""
+        if msg.t > self.steps:
+            raise Reject("range", f"timestep {msg.t} > T={self.steps}")
+        mods = msg.body["mods"]
+        if len(np.unique(mods)) != len(mods):
+            raise Reject("schema", "a batch of turns names a module twice")

@@ -1,7 +1,8 @@
 """What the wire alone costs for one run's message pattern: the reference of ``srmr bench --actors``.
 
 A skeleton run has the same processes (a world and P module processes over one TCP endpoint), the
-same keys, the same message sizes and the same order as an actor run of a config, but no asyncio,
+same keys, the same message sizes and the same order as an actor run of a config (a snapshot
+timestep: one TURNS message, one ACTS answer from each module process), but no asyncio,
 no decoding and no learning: module processes answer from the zenoh callback that delivers a
 message (on zenoh's network thread), with constant payloads, and the world blocks on a threading
 event between its turns, as zenoh's z_ping does. Dividing an actor run's episode time by its
@@ -76,6 +77,16 @@ class Pattern:
 
     def act(self, mid: int) -> bytes:
         return encode(self._header(mid), {"a": 4})
+
+    def turns(self) -> bytes:
+        """A snapshot timestep's one TURNS message, asking every module."""
+        every = np.arange(self.n, dtype=np.int32)
+        return encode(self._header(WORLD), {"mods": every, "views": np.full(self.n, 200, np.int32),
+                                            "masks": np.full(self.n, 511, np.int32), "turns": every})
+
+    def acts(self, ids: tuple[int, ...]) -> bytes:
+        """A module process's one ACTS answer for its modules ``ids``."""
+        return encode(self._header(ids[0]), {"mods": np.array(ids, np.int32), "actions": np.full(len(ids), 4, np.int32)})
 
     def ctl(self) -> bytes:
         return encode(self._header(WORLD), {"cmd": "start", "n": self.n, "rounds": self.rounds})
@@ -182,6 +193,8 @@ def _modules(p: Pattern, ids: tuple[int, ...], parent: Connection) -> None:
         agree = _Agreement(p, ids, {m: pub(keys.agree(p.run, m)) for m in ids},
                            {m: pub(keys.stats(p.run, m)) for m in ids})
         act_payloads = {m: p.act(m) for m in ids}
+        batch_out, batch_payload = pub(keys.acts(p.run, ids[0])), p.acts(ids)
+        s.declare_subscriber(keys.world_turns(p.run), on_network_thread(lambda _s: batch_out.put(batch_payload)))
         for m in ids:
             answer = on_network_thread(lambda _s, m=m: acts[m].put(act_payloads[m]))
             s.declare_subscriber(keys.obs(p.run, m), answer)
@@ -247,10 +260,12 @@ def _world(p: Pattern) -> tuple[list[float], int]:
         acts, stats = _Counter(), _Counter()
         stats.expect(p.n)
         s.declare_subscriber(keys.module_wildcard(p.run, "act"), on_network_thread(acts))
+        s.declare_subscriber(keys.module_wildcard(p.run, "acts"), on_network_thread(acts))
+        turns = s.declare_publisher(keys.world_turns(p.run), congestion_control=block)
         s.declare_subscriber(keys.module_wildcard(p.run, "stats"), on_network_thread(stats))
         with s.liveliness().declare_token(keys.alive_world(p.run)):
             stats.wait("the modules' ready reports")
-            obs_payload, ctl_payload = p.obs(), p.ctl()
+            obs_payload, ctl_payload, turns_payload = p.obs(), p.ctl(), p.turns()
             rew_payloads = [p.reward(i) for i in range(p.n)]
             walls = []
             for _ in range(p.episodes):
@@ -258,10 +273,9 @@ def _world(p: Pattern) -> tuple[list[float], int]:
                 ctl.put(ctl_payload)
                 for _t in range(p.steps):
                     order = rng.permutation(p.n)
-                    if p.snapshot:
-                        acts.expect(p.n)
-                        for i in order:
-                            obs[i].put(obs_payload)
+                    if p.snapshot:  # one TURNS message, one ACTS answer per module process
+                        acts.expect(len(p.groups))
+                        turns.put(turns_payload)
                         acts.wait("the step's actions")
                     else:
                         for i in order:
@@ -274,7 +288,8 @@ def _world(p: Pattern) -> tuple[list[float], int]:
                 stats.wait("the end-of-episode reports")
                 ctl.put(ctl_payload)
                 walls.append(time.perf_counter() - t0)
-    sent = 2 + p.steps * p.n * 2 + p.n * (2 + p.rounds)
+    turns = p.steps * (1 + len(p.groups)) if p.snapshot else p.steps * p.n * 2
+    sent = 2 + turns + p.n * (2 + p.rounds)
     return walls, sent
 
 
