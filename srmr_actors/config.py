@@ -16,7 +16,7 @@ from world.observation import n_observations
 
 __all__ = ["RunConfig", "complete_stored", "same_setup", "LEARNERS", "AGREEING", "THETA_ROUNDS_DEFAULT", "ACTIVATIONS",
            "IN_PROCESS_ACTIVATIONS", "MODES", "MODULE_COUNTS", "ALPHA_SCHEDULES", "ALGORITHMS", "MAX_MODULES",
-           "ACTOR_MAX_MODULES", "MAX_EPISODES", "MAX_STEPS", "MAX_ROUNDS", "MAX_ALPHA", "MAX_PROCS", "check_procs", "check_types",
+           "ACTOR_MAX_MODULES", "BARRIER_PER_MODULE_S", "MAX_EPISODES", "MAX_STEPS", "MAX_ROUNDS", "MAX_ALPHA", "MAX_PROCS", "check_procs", "check_types",
            "Delay", "ExpDelay", "FixedDelay", "UniformDelay", "parse_delay"]
 
 LEARNERS = ("centralized", "local", "agree-reward", "agree-all")
@@ -44,6 +44,10 @@ _BEFORE_FIELD = {"theta_rounds": 0}
 #: episodes) and below what would run for hours before its first episode ends or fill the memory
 MAX_MODULES = 10_000
 """Modules of a shape or growth stage (the in-process engine plays about 5 episodes a second at 10,000)."""
+BARRIER_PER_MODULE_S = 0.06
+"""Seconds per module an end-of-episode barrier may take before any is measured (the world service,
+the bench's skeleton): three times what a 1,000-module robot's agreement and update took on 2 cores
+(17-19 s an episode, snapshot turns, 4 processes)."""
 ACTOR_MAX_MODULES = 1_000
 """Modules of an actor run: one asyncio actor and its agreement messages per module; on 2 cores 1,000
 modules (40x25, snapshot turns, 4 processes) play an episode in about 20 s, 17-19 s of it agreement."""

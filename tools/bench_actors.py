@@ -28,6 +28,9 @@ class Case:
     cfg: RunConfig
     procs: int | None = None
     """Module processes of this case (None: the bench's ``procs``)."""
+    skeleton: bool = True
+    """Whether the case is measured against its skeleton. At 1,000 modules the skeleton, which sends
+    every agreement value from zenoh's receive thread, does not finish its rounds within a minute."""
 
 
 def _cases(episodes: int, big_episodes: int, steps: int = 50, rounds: int = 10) -> list[Case]:
@@ -39,7 +42,8 @@ def _cases(episodes: int, big_episodes: int, steps: int = 50, rounds: int = 10) 
         Case("5x3-snapshot", base.replace(activation="snapshot")),
         Case("10x10-sequential", base.replace(shape="10x10", episodes=big_episodes)),
         # 1,000 module actors: how the cost per decision grows with size
-        Case("40x25-snapshot", base.replace(shape="40x25", activation="snapshot", episodes=big_episodes), procs=4),
+        Case("40x25-snapshot", base.replace(shape="40x25", activation="snapshot", episodes=big_episodes), procs=4,
+             skeleton=False),
     ]
 
 
@@ -96,32 +100,45 @@ def _round_trip(pings: int, tls: bool, asyncio_sides: bool = False) -> float:
         return measure_round_trip(pings, asyncio_sides=asyncio_sides, tls=Tls(certs.ca, cert, key)).median
 
 
+SKELETON_FIELDS = ("skeleton_ms", "ratio_skeleton", "skeleton_round_ms", "round_ratio_skeleton", "msgs_per_s",
+                   "skeleton_ms_before_after")
+"""What a case measured without its skeleton has as None."""
+
+
 def measure_case(case: Case, procs: int, rtt: float, tls: bool = False) -> dict:
     """One case's figures: its skeleton right before and after the actor run, averaged."""
     cfg = case.cfg
-    before = _skeleton(cfg, procs)
+    before = _skeleton(cfg, procs) if case.skeleton else None
     episode_s, agree_s, play_s = _timed_run(cfg, procs, tls)
-    after = _skeleton(cfg, procs)
-    skel_ep = (before.episode + after.episode) / 2
-    skel_round = (before.round + after.round) / 2
     per_round = agree_s / cfg.rounds if cfg.rounds else 0.0
     crit = critical_path_exchanges(cfg) * rtt
-    return {
+    figures = {
         "case": case.name,
         "episode_ms": episode_s * 1e3,
-        "skeleton_ms": skel_ep * 1e3,
-        "ratio_skeleton": episode_s / skel_ep,
         "critical_path_ms": crit * 1e3,
         "ratio": episode_s / crit,
         "round_ms": per_round * 1e3,
-        "skeleton_round_ms": skel_round * 1e3,
-        "round_ratio_skeleton": per_round / skel_round if skel_round else 0.0,
         "round_per_rtt": per_round / rtt,
-        "msgs_per_s": before.messages_per_episode / episode_s,
         "episodes_per_s": 1.0 / episode_s,
         "decision_us": play_s / (cfg.steps * cfg.n_modules) * 1e6,
-        "skeleton_ms_before_after": [before.episode * 1e3, after.episode * 1e3],
+        **dict.fromkeys(SKELETON_FIELDS),
     }
+    if before is None:
+        return figures
+    after = _skeleton(cfg, procs)
+    skel_ep = (before.episode + after.episode) / 2
+    skel_round = (before.round + after.round) / 2
+    return {**figures,
+            "skeleton_ms": skel_ep * 1e3,
+            "ratio_skeleton": episode_s / skel_ep,
+            "skeleton_round_ms": skel_round * 1e3,
+            "round_ratio_skeleton": per_round / skel_round if skel_round else 0.0,
+            "msgs_per_s": before.messages_per_episode / episode_s,
+            "skeleton_ms_before_after": [before.episode * 1e3, after.episode * 1e3]}
+
+
+def _cell(value: float | None, width: int, digits: int) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:>{width}.{digits}f}"
 
 
 def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None, *, tls: bool = False,
@@ -149,10 +166,11 @@ def bench_actors(episodes: int = 8, procs: int = 2, json_path: str | None = None
             continue
         r = measure_case(case, case.procs or procs, rtt, tls)
         results.append(r)
-        print(f"{r['case']:>17} {r['episode_ms']:>10.1f} {r['skeleton_ms']:>8.1f} {r['ratio_skeleton']:>5.2f} "
-              f"{r['critical_path_ms']:>9.1f} {r['ratio']:>5.2f} {r['round_ms']:>8.2f} "
-              f"{r['skeleton_round_ms']:>5.2f} {r['round_ratio_skeleton']:>5.2f} {r['round_per_rtt']:>7.1f} "
-              f"{r['msgs_per_s']:>7.0f} {r['episodes_per_s']:>5.1f} {r['decision_us']:>6.1f}", flush=True)
+        print(f"{r['case']:>17} {r['episode_ms']:>10.1f} {_cell(r['skeleton_ms'], 8, 1)} "
+              f"{_cell(r['ratio_skeleton'], 5, 2)} {r['critical_path_ms']:>9.1f} {r['ratio']:>5.2f} "
+              f"{r['round_ms']:>8.2f} {_cell(r['skeleton_round_ms'], 5, 2)} {_cell(r['round_ratio_skeleton'], 5, 2)} "
+              f"{r['round_per_rtt']:>7.1f} {_cell(r['msgs_per_s'], 7, 0)} {r['episodes_per_s']:>5.1f} "
+              f"{r['decision_us']:>6.1f}", flush=True)
     doc = {"rtt_us": rtt * 1e6, "asyncio_rtt_us": artt * 1e6, "procs": procs, "episodes": episodes,
            "big_episodes": big_episodes,
            "steps": steps, "rounds": rounds, "tls": tls, "cases": results}

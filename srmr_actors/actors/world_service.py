@@ -23,7 +23,7 @@ import numpy as np
 
 from world import Lattice
 
-from ..config import RunConfig
+from ..config import BARRIER_PER_MODULE_S, RunConfig
 from ..protocol import Ask, WorldEpisode, end_body, start_body, stop_body, turns_body
 from ..streams import world_rng
 from ..transport import keys
@@ -38,16 +38,13 @@ from .metrics import EpisodeRecord
 from .resume import ResumePoint, restore_world
 from .waiting import wait_until
 
-__all__ = ["BARRIER_PER_MODULE_S", "BARRIER_SLACK", "WorldService", "module_ranges", "serve_world"]
+__all__ = ["BARRIER_SLACK", "WorldService", "module_ranges", "serve_world"]
 
 log = logging.getLogger("srmr.world")
 
 BARRIER_SLACK = 3.0
 """The end-of-episode barrier waits at least this many times the longest any earlier episode of the
 run needed (and never less than ``--barrier-deadline``): its deadline follows the run's size."""
-BARRIER_PER_MODULE_S = 0.06
-"""Before any barrier is measured, it waits at least this per module: three times what a 1,000-module
-robot's agreement and update took on 2 cores (17-19 s an episode, snapshot turns, 4 processes)."""
 
 
 def module_ranges(ids) -> str:

@@ -30,7 +30,7 @@ import zenoh
 
 from world import Lattice
 
-from ..config import RunConfig
+from ..config import BARRIER_PER_MODULE_S, RunConfig
 from . import keys
 from .codec import WORLD, Header, encode
 from .config import on_network_thread, zenoh_config
@@ -40,7 +40,8 @@ __all__ = ["AGREE_FILL", "SkeletonTimes", "Pattern", "run_skeleton"]
 AGREE_FILL = 0.3
 """Distinct (observation, action) entries a module's episode adds to an agreement vector, per step."""
 _TIMEOUT = 20.0
-"""Seconds any wait of a skeleton run may take before it is declared broken."""
+"""Seconds any wait of a skeleton run may take before it is declared broken (more for a large robot:
+``Pattern.timeout``)."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,11 @@ class Pattern:
         return cls(run, endpoint, shape.n, cfg.steps, cfg.rounds, cfg.activation == "snapshot", cfg.episodes,
                    tuple(tuple(g) for g in groups), tuple(tuple(lat.neighbors(i)) for i in range(shape.n)),
                    cfg.n_obs * 9 if cfg.learner == "agree-all" else 0)
+
+    @property
+    def timeout(self) -> float:
+        """Seconds a wait may take: _TIMEOUT, or the world's first barrier deadline if longer."""
+        return max(_TIMEOUT, BARRIER_PER_MODULE_S * self.n)
 
     def _header(self, src: int) -> Header:
         return Header(self.run, 123, 49, src, 12345, time.time_ns())
@@ -212,7 +218,7 @@ def _modules(p: Pattern, ids: tuple[int, ...], parent: Connection) -> None:
 
         tokens = [s.liveliness().declare_token(keys.alive_module(p.run, m)) for m in ids]
         s.liveliness().declare_subscriber(f"srmr/{p.run}/alive/**", presence, history=True)
-        if not meshed.wait(_TIMEOUT):
+        if not meshed.wait(p.timeout):
             parent.send(("error", f"saw {len(seen)} of {p.n + 1} tokens"))
             return
         for m in ids:
@@ -227,7 +233,8 @@ def _modules(p: Pattern, ids: tuple[int, ...], parent: Connection) -> None:
 class _Counter:
     """Counts samples from a zenoh callback and wakes the waiting thread when ``want`` are in."""
 
-    def __init__(self) -> None:
+    def __init__(self, timeout: float) -> None:
+        self.timeout = timeout
         self.got = 0
         self.want = 0
         self.event = threading.Event()
@@ -245,8 +252,8 @@ class _Counter:
                 self.event.set()
 
     def wait(self, what: str) -> None:
-        if not self.event.wait(_TIMEOUT):
-            raise TimeoutError(f"skeleton: {what} did not arrive within {_TIMEOUT} s ({self.got}/{self.want})")
+        if not self.event.wait(self.timeout):
+            raise TimeoutError(f"skeleton: {what} did not arrive within {self.timeout:g} s ({self.got}/{self.want})")
 
 
 def _world(p: Pattern) -> tuple[list[float], int]:
@@ -257,7 +264,7 @@ def _world(p: Pattern) -> tuple[list[float], int]:
         ctl = s.declare_publisher(keys.world_ctl(p.run), congestion_control=block)
         obs = [s.declare_publisher(keys.obs(p.run, i), congestion_control=block) for i in range(p.n)]
         rew = [s.declare_publisher(keys.reward(p.run, i), congestion_control=block) for i in range(p.n)]
-        acts, stats = _Counter(), _Counter()
+        acts, stats = _Counter(p.timeout), _Counter(p.timeout)
         stats.expect(p.n)
         s.declare_subscriber(keys.module_wildcard(p.run, "act"), on_network_thread(acts))
         s.declare_subscriber(keys.module_wildcard(p.run, "acts"), on_network_thread(acts))
@@ -309,7 +316,7 @@ def run_skeleton(p: Pattern) -> SkeletonTimes:
         durations: list[tuple[int, float]] = []
         for pipe in pipes:
             pipe.send("stop")
-            if not pipe.poll(_TIMEOUT):
+            if not pipe.poll(p.timeout):
                 raise TimeoutError("skeleton: a module process did not report its agreement times")
             kind, value = pipe.recv()
             if kind != "durations":
