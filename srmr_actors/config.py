@@ -291,15 +291,28 @@ class RunConfig:
 
 # -- delay distributions: the shim's --delay over Zenoh, and --delay and --round-time in virtual time --
 
-DELAY_FIXED, DELAY_UNIFORM, DELAY_EXP = 0, 1, 2
-"""Kinds of a delay's ``code`` (kind, a, b), as the compiled virtual-time engine takes them."""
+DELAY_FIXED, DELAY_UNIFORM, DELAY_EXP, DELAY_QUANTILES = 0, 1, 2, 3
+"""Kinds of a delay's ``code`` (kind, a, b), as the compiled virtual-time engine takes them (with the
+delay's ``table`` of quantiles beside, empty but for a measured distribution)."""
+MAX_QUANTILES = 101
+"""Quantiles a measured delay distribution may give (every percent)."""
+_NO_TABLE = np.zeros(0)
 _UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 _DURATION = re.compile(r"(\d+(?:\.\d*)?|\.\d+)(s|ms|us)")
-_SPEC_HELP = "use 0, a duration like 2ms, 500us or 1.5s, uniform:LOW:HIGH or exp:MEAN"
+_SPEC_HELP = ("use 0, a duration like 2ms, 500us or 1.5s, uniform:LOW:HIGH, exp:MEAN or quantiles:Q0,...,Qm "
+              "(a measured distribution, as srmr trace timing prints it)")
+
+
+class _Parametric:
+    """A delay its ``code`` describes whole: no table of quantiles."""
+
+    @property
+    def table(self) -> np.ndarray:
+        return _NO_TABLE
 
 
 @dataclass(frozen=True)
-class FixedDelay:
+class FixedDelay(_Parametric):
     """The same delay for every message."""
 
     seconds: float
@@ -318,7 +331,7 @@ class FixedDelay:
 
 
 @dataclass(frozen=True)
-class UniformDelay:
+class UniformDelay(_Parametric):
     """A delay drawn uniformly from [low, high]."""
 
     low: float
@@ -338,7 +351,7 @@ class UniformDelay:
 
 
 @dataclass(frozen=True)
-class ExpDelay:
+class ExpDelay(_Parametric):
     """An exponentially distributed delay with the given mean (memoryless: heavy reordering)."""
 
     mean: float
@@ -356,7 +369,35 @@ class ExpDelay:
         return float(rng.exponential(self.mean))
 
 
-Delay = FixedDelay | UniformDelay | ExpDelay
+@dataclass(frozen=True)
+class QuantileDelay:
+    """A measured distribution, by its quantiles at probabilities 0, 1/m, ..., 1 (``srmr trace timing``
+    prints them for a traced run): a draw lies uniformly between two neighbouring quantiles."""
+
+    quantiles: tuple[float, ...]
+
+    @property
+    def mean_s(self) -> float:
+        q = self.quantiles  # m pieces, each as likely, each uniform: the mean of their midpoints
+        return sum(a + b for a, b in zip(q, q[1:])) / (2 * (len(q) - 1))
+
+    @property
+    def code(self) -> tuple[int, float, float]:
+        return DELAY_QUANTILES, 0.0, 0.0
+
+    @property
+    def table(self) -> np.ndarray:
+        return np.array(self.quantiles)
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """Draw one delay, in seconds (the interpolation of ``streams.sample_delay``)."""
+        q, m = self.quantiles, len(self.quantiles) - 1
+        x = rng.random() * m
+        i = min(int(x), m - 1)
+        return q[i] + (q[i + 1] - q[i]) * (x - i)
+
+
+Delay = FixedDelay | UniformDelay | ExpDelay | QuantileDelay
 
 
 def _duration(text: str, spec: str) -> float:
@@ -385,4 +426,11 @@ def parse_delay(spec: str) -> Delay:
         if mean <= 0:
             raise ValueError(f"delay {spec!r}: the mean of exp must be positive")
         return ExpDelay(mean)
+    if parts[0] == "quantiles" and len(parts) == 2:
+        qs = tuple(_duration(q, spec) for q in parts[1].split(","))
+        if not 2 <= len(qs) <= MAX_QUANTILES:
+            raise ValueError(f"delay {spec!r}: give 2 to {MAX_QUANTILES} quantiles")
+        if any(b < a for a, b in zip(qs, qs[1:])):
+            raise ValueError(f"delay {spec!r}: quantiles must not decrease")
+        return QuantileDelay(qs)
     raise ValueError(f"delay {spec!r} is invalid; {_SPEC_HELP}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .config import DELAY_EXP, DELAY_UNIFORM, RunConfig
+from .config import DELAY_EXP, DELAY_QUANTILES, DELAY_UNIFORM, RunConfig
 
 __all__ = ["world_rng", "module_rng", "shim_seed", "lost_messages", "LINK_LOSS", "LINK_DELAY", "ROUND_TIME",
            "counter_uniform", "sample_delay"]
@@ -71,10 +71,16 @@ def counter_uniform(seed, purpose, episode, who, whom, wire_round) -> float:
 
 
 @njit(cache=True)
-def sample_delay(kind, a, b, u) -> float:
-    """A delay in seconds from uniform ``u``, for a distribution's ``code`` (kind, a, b) of config."""
+def sample_delay(kind, a, b, table, u) -> float:
+    """A delay in seconds from uniform ``u``, for a distribution's ``code`` (kind, a, b) and ``table``
+    of config (a measured one: between two neighbouring quantiles, as ``QuantileDelay.sample``)."""
     if kind == DELAY_UNIFORM:
         return a + (b - a) * u
     if kind == DELAY_EXP:
         return -a * np.log1p(-u)
+    if kind == DELAY_QUANTILES:
+        m = len(table) - 1
+        x = u * m
+        i = min(int(x), m - 1)
+        return table[i] + (table[i + 1] - table[i]) * (x - i)
     return a

@@ -117,6 +117,8 @@ def test_snapshot_turns_of_the_protocol_equal_the_engines(changes):
     dict(agreement="pairwise", theta_rounds=2, agree_delay="exp:2ms", agree_loss=0.3, staleness=2),
     dict(agreement="metropolis", theta_rounds=1, agree_delay="exp:2ms", agree_eps=0.05, staleness=1),
     dict(learner="agree-reward", agreement="push-sum", theta_rounds=1, agree_delay="exp:3ms", agree_loss=0.1),
+    dict(agreement="metropolis", theta_rounds=1, agree_delay="quantiles:0.2ms,0.3ms,0.5ms,1ms,4ms", agree_loss=0.1,
+         round_time="quantiles:0.8ms,1ms,1.5ms", staleness=2),  # measured distributions (srmr trace timing)
 ])
 def test_async_agreement_in_virtual_time_equals_the_protocol_driven_by_events(changes):
     """The compiled twin and the protocol's virtual-time driver: the same theta, bit for bit."""

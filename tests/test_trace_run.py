@@ -6,6 +6,7 @@ its trace; every wait is bounded and every process is stopped by a fixture or a 
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import csv
 import json
@@ -367,7 +368,9 @@ def test_timing_reads_every_agreement_message_and_sync_rounds_mix_fresh_values(t
     """srmr trace timing: one delay per agreement message, and under sync agreement a module mixes
     round k's values after they came: staleness 0 for nearly all of them (the recorder's clock stands
     in for the module's, so a few may look one round old)."""
+    from srmr_actors.config import parse_delay
     from srmr_actors.trace.timing import agreement_timing
+    from tools.flags import _delay_arg
     from tools.trace_cli import timing
 
     _, _, trace_path, _ = traced
@@ -380,3 +383,9 @@ def test_timing_reads_every_agreement_message_and_sync_rounds_mix_fresh_values(t
     assert (t.staleness == 0).mean() > 0.9
     summary = timing(trace_path, tmp_path / "timing.json")
     assert json.loads((tmp_path / "timing.json").read_text()) == json.loads(json.dumps(summary))
+    # --delay trace:FILE: the virtual-time engine draws from the distribution the trace measured
+    measured = parse_delay(_delay_arg(f"trace:{trace_path}"))
+    assert summary["delay_spec"] == _delay_arg(f"trace:{trace_path}")
+    np.testing.assert_allclose(measured.quantiles, np.quantile(t.all_delays_s, np.linspace(0, 1, 21)), atol=1e-7)
+    with pytest.raises(argparse.ArgumentTypeError, match="is not an MCAP trace"):
+        _delay_arg(f"trace:{tmp_path / 'timing.json'}")

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from srmr_actors.transport.shim import ExpDelay, FixedDelay, Shim, UniformDelay, parse_delay
+from srmr_actors.streams import sample_delay
+from srmr_actors.transport.shim import ExpDelay, FixedDelay, QuantileDelay, Shim, UniformDelay, parse_delay
 
 
 @pytest.mark.parametrize(
@@ -17,6 +18,7 @@ from srmr_actors.transport.shim import ExpDelay, FixedDelay, Shim, UniformDelay,
         ("uniform:1ms:5ms", UniformDelay(0.001, 0.005)),
         ("uniform:2ms:2ms", UniformDelay(0.002, 0.002)),
         ("exp:2ms", ExpDelay(0.002)),
+        ("quantiles:0.1ms,0.1ms,2ms", QuantileDelay((0.0001, 0.0001, 0.002))),
     ],
 )
 def test_parse_delay(spec: str, expected: object) -> None:
@@ -44,6 +46,10 @@ def test_parse_delay(spec: str, expected: object) -> None:
         "exp",
         "normal:1ms:2ms",
         "2ms:3ms",
+        "quantiles:1ms",
+        "quantiles:2ms,1ms",
+        "quantiles:1ms,,2ms",
+        "quantiles:" + ",".join(["1ms"] * 102),
     ],
 )
 def test_parse_delay_refuses(spec: str) -> None:
@@ -54,6 +60,16 @@ def test_parse_delay_refuses(spec: str) -> None:
 def test_parse_delay_wants_a_str() -> None:
     with pytest.raises(TypeError, match="str"):
         parse_delay(0.002)  # type: ignore[arg-type]
+
+
+def test_a_measured_distribution_draws_between_its_quantiles_as_the_compiled_engine_does() -> None:
+    d = parse_delay("quantiles:0.2ms,0.5ms,0.6ms,4ms")
+    rng, twin = np.random.default_rng(8), np.random.default_rng(8)
+    draws = np.array([d.sample(rng) for _ in range(30000)])
+    assert np.array_equal(draws, [sample_delay(*d.code, d.table, twin.random()) for _ in range(30000)])
+    assert draws.min() >= 0.0002 and draws.max() <= 0.004
+    np.testing.assert_allclose([(draws <= 0.0005).mean(), (draws <= 0.0006).mean()], [1 / 3, 2 / 3], atol=0.01)
+    assert abs(draws.mean() - d.mean_s) < 0.02 * d.mean_s and d.mean_s == pytest.approx((0.7 + 1.1 + 4.6) / 6e3)
 
 
 def _draws(shim: Shim, n: int, link: tuple[int, int] | None = None) -> list[float | None]:

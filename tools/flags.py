@@ -39,6 +39,20 @@ def _shape_arg(value: str) -> str:
     raise argparse.ArgumentTypeError(f"{value!r} is neither WxH (e.g. 5x3) nor a readable ASCII shape file")
 
 
+def _delay_arg(text: str) -> str:
+    """A delay spec as given, or ``trace:FILE.mcap``: the distribution of the agreement delays that
+    trace recorded, as the ``quantiles:`` spec ``srmr trace timing`` prints (the config keeps that)."""
+    if not text.startswith("trace:"):
+        return text
+    from srmr_actors.trace.reader import read_trace
+    from srmr_actors.trace.timing import agreement_timing, delay_spec
+
+    try:
+        return delay_spec(agreement_timing(read_trace(text.removeprefix("trace:"))).all_delays_s)
+    except (OSError, ValueError) as exc:
+        raise argparse.ArgumentTypeError(f"{text}: {exc}") from None
+
+
 _FLAGS: dict[str, dict] = {
     "shape": dict(type=_shape_arg, metavar="WxH|FILE", help="initial shape, e.g. 5x3, or an ASCII file"),
     "episodes": dict(type=int, help="learning episodes"),
@@ -59,9 +73,11 @@ _FLAGS: dict[str, dict] = {
                        help="in-process loss of agreement messages: async mode, each link loses each message with "
                        "chance P; sync mode, a module's message of a round reaches no neighbour (push-sum only, "
                        "run as robust push-sum)"),
-    "agree_delay": dict(flags=("--delay",), metavar="D", help="async mode in process: each agreement message's "
-                        "delay in virtual time, per link: 2ms, uniform:1ms:5ms, exp:2ms"),
-    "round_time": dict(metavar="D", help="async mode in process: each module's compute time per agreement round, "
+    "agree_delay": dict(flags=("--delay",), type=_delay_arg, metavar="D", help="async mode in process: each "
+                        "agreement message's delay in virtual time, per link: 2ms, uniform:1ms:5ms, exp:2ms, "
+                        "quantiles:Q0,...,Qm, or trace:FILE.mcap (the delays a traced run measured)"),
+    "round_time": dict(type=_delay_arg, metavar="D", help="async mode in process: each module's compute time per "
+                       "agreement round, "
                        "in virtual time, a distribution like --delay"),
     "activation": dict(choices=ACTIVATIONS, help="turn model: sequential (each module sees the lattice the modules "
                        "before it left), snapshot (all see the start-of-step lattice), free (the actor engine only: "
@@ -125,7 +141,8 @@ _ACTOR_FLAGS: dict[str, dict] = {
     "round_deadline": dict(type=_seconds, metavar="S", help="seconds a module waits per agreement round"),
     "barrier_deadline": dict(type=_seconds, metavar="S", help="seconds the world waits for end-of-episode reports"),
     "startup_timeout": dict(type=_seconds, metavar="S", help="seconds for every process to come up"),
-    "delay": dict(metavar="D", help="shim delay on agreement messages: 2ms, uniform:1ms:5ms, exp:2ms"),
+    "delay": dict(type=_delay_arg, metavar="D", help="shim delay on agreement messages: 2ms, uniform:1ms:5ms, "
+                  "exp:2ms, quantiles:Q0,...,Qm, or trace:FILE.mcap"),
     "loss": dict(type=float, metavar="P", help="shim loss probability on agreement messages"),
     "per_link": dict(action=argparse.BooleanOptionalAction, help="draw delay and loss per link"),
     "on_death": dict(choices=ON_DEATH, help="when a module dies: continue with its turns as NOP, or stop"),

@@ -176,6 +176,8 @@ def timing(path: str | Path, json_out: str | Path | None = None) -> dict:
     q = summary["delay_quantiles_s"]
     print(f"{summary['messages']} agreement messages; delay (recorder receipt - sender stamp), ms: "
           + (", ".join(f"q{float(k):g} {v * 1e3:.3f}" for k, v in q.items()) if q else "none"))
+    if summary["delay_spec"]:
+        print(f"to draw these delays in virtual time: --delay {summary['delay_spec']} (or --delay trace:{path})")
     hist = summary["staleness_histogram"]
     total = sum(hist.values()) + summary["mixed_before_any_arrival"]
     print("staleness of mixed neighbour values (rounds behind: share): "

@@ -30,8 +30,8 @@ __all__ = ["Clock", "clock_of", "learn_async"]
 
 class Clock(NamedTuple):
     """How virtual time passes in async agreement: the run seed of the counter-based draws, the
-    staleness bound, per-link loss and delay (a distribution's kind, a, b), each round's compute time
-    (likewise), the wait after which a module mixes what it has, and the time budget (0: none)."""
+    staleness bound, per-link loss and delay (a distribution's kind, a, b and quantile table), each
+    round's compute time (likewise), the wait after which a module mixes what it has, and the time budget (0: none)."""
 
     asynchronous: bool
     seed: int
@@ -40,18 +40,20 @@ class Clock(NamedTuple):
     delay_kind: int
     delay_a: float
     delay_b: float
+    delay_table: np.ndarray
     work_kind: int
     work_a: float
     work_b: float
+    work_table: np.ndarray
     deadline: float
     budget: float
 
 
 def clock_of(cfg: RunConfig) -> Clock:
     """The Clock of a RunConfig; a module waits at most the actors' round deadline for fresh values."""
-    d, w = parse_delay(cfg.agree_delay).code, parse_delay(cfg.round_time).code
-    return Clock(cfg.mode == "async", int(cfg.seed), int(cfg.staleness), float(cfg.agree_loss), d[0], d[1], d[2],
-                 w[0], w[1], w[2], ROUND_DEADLINE_S, float(cfg.agree_time))
+    d, w = parse_delay(cfg.agree_delay), parse_delay(cfg.round_time)
+    return Clock(cfg.mode == "async", int(cfg.seed), int(cfg.staleness), float(cfg.agree_loss), *d.code, d.table,
+                 *w.code, w.table, ROUND_DEADLINE_S, float(cfg.agree_time))
 
 
 _READY, _ARRIVAL = 0, 1
@@ -181,7 +183,7 @@ def _send(ph, i, r, wire, t, indptr, indices, push_sum, clock, episode, ev) -> N
         lost = counter_uniform(clock.seed, LINK_LOSS, episode, i, j, wire) < clock.loss
         if not lost:
             u = counter_uniform(clock.seed, LINK_DELAY, episode, i, j, wire)
-            d = sample_delay(clock.delay_kind, clock.delay_a, clock.delay_b, u)
+            d = sample_delay(clock.delay_kind, clock.delay_a, clock.delay_b, clock.delay_table, u)
             _push(ev, t + d, _ARRIVAL, j, _slot(indptr, indices, j, i), wire)
 
 
@@ -300,7 +302,7 @@ def learn_async(x0, policy, counters, learning, alpha, urows, nu, hat, mix_rows,
             if not finished:
                 status[i] = _SENDING
                 u = counter_uniform(clock.seed, ROUND_TIME, episode, i, -1, base + rnd[i] - 1)
-                _push(ev, t + sample_delay(clock.work_kind, clock.work_a, clock.work_b, u), _READY, i, token[i], 0)
+                _push(ev, t + sample_delay(clock.work_kind, clock.work_a, clock.work_b, clock.work_table, u), _READY, i, token[i], 0)
                 continue
         # module i has finished its current agreement at time t
         x = ph.x[i]

@@ -30,7 +30,7 @@ _SENDING, _WAITING, _DONE = 0, 1, 2
 def agree_in_virtual_time(cfg: RunConfig, episode: int, cores: dict[int, ModuleCore], rewards: list[Reward]) -> None:
     """The agreement, update and theta mixing of episode ``episode`` of every module with a reward
     message in ``rewards`` (ascending module id), in virtual time; the cores end in the next episode."""
-    delay, work = parse_delay(cfg.agree_delay).code, parse_delay(cfg.round_time).code
+    delay, work = ((*d.code, d.table) for d in (parse_delay(cfg.agree_delay), parse_delay(cfg.round_time)))
     body = {rw.module: rw.body for rw in rewards}
     current = {i: cores[i].agreement(episode, body[i]) for i in body}
     inbox = {i: AgreementInbox(cfg) for i in body}

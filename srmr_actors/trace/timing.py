@@ -24,7 +24,19 @@ from ..transport.codec import Reject, decode
 from ..transport.messages import AGREE, REWARD
 from .reader import Trace
 
-__all__ = ["AgreementTiming", "agreement_timing"]
+__all__ = ["DELAY_POINTS", "AgreementTiming", "agreement_timing", "delay_spec"]
+
+DELAY_POINTS = 21
+"""Quantiles of a measured delay spec: every 5 %."""
+
+
+def delay_spec(delays_s: np.ndarray, points: int = DELAY_POINTS) -> str:
+    """The ``--delay`` spec that draws from these delays' distribution: its quantiles at 0, 1/(points
+    - 1), ..., 1, in microseconds (a receipt a hair before its stamp, from clock granularity, as 0)."""
+    if not delays_s.size:
+        raise ValueError("no agreement message to measure a delay from")
+    q = np.maximum(np.quantile(delays_s, np.linspace(0.0, 1.0, points)), 0.0)
+    return "quantiles:" + ",".join(f"{v * 1e6:.1f}us" for v in q)
 
 
 @dataclass(frozen=True)
@@ -41,12 +53,14 @@ class AgreementTiming:
         return np.concatenate(list(self.delays_s.values())) if self.delays_s else np.zeros(0)
 
     def summary(self) -> dict:
-        """Quantiles of the delay, the staleness histogram: what ``srmr trace timing`` prints and writes."""
+        """Quantiles of the delay (and the ``--delay`` spec that draws from them), the staleness
+        histogram: what ``srmr trace timing`` prints and writes."""
         d = self.all_delays_s
         q = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99, 1.0)
         hist = np.bincount(self.staleness, minlength=1) if self.staleness.size else np.zeros(0, np.int64)
         return {"messages": int(d.size), "delay_quantiles_s": dict(zip(map(str, q), np.quantile(d, q).tolist()))
                 if d.size else {}, "delay_mean_s": float(d.mean()) if d.size else None,
+                "delay_spec": delay_spec(d) if d.size else None,
                 "staleness_histogram": {str(k): int(v) for k, v in enumerate(hist)},
                 "mixed_before_any_arrival": self.none_yet}
 

@@ -80,7 +80,8 @@ class ActorOptions:
         if self.router and self.listen:
             raise ValueError(f"listen {self.listen}: with a router every process connects to it and listens "
                              "nowhere; drop --listen or --router")
-        if max(parse_delay(self.delay).code[1:]) > MAX_SECONDS:
+        shim = parse_delay(self.delay)
+        if max(*shim.code[1:], *shim.table) > MAX_SECONDS:
             raise ValueError(f"delay {self.delay!r}: at most {MAX_SECONDS:,} s")
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"loss {self.loss}: a probability in [0, 1)")

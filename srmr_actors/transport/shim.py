@@ -1,6 +1,6 @@
 """Seeded delay/loss shim (docs/DESIGN.md §5): asynchrony beyond the tens of microseconds loopback gives.
 
-Each message gets a delay (fixed, uniform or exponential) and is dropped with probability
+Each message gets a delay (fixed, uniform, exponential or a measured distribution) and is dropped with probability
 ``loss``. Every draw consumes the same random numbers whatever its outcome (one uniform for loss,
 then the delay's own numbers), so changing ``loss`` does not shift the delays of the messages that
 survive. With ``per_link`` every (src, dst) link has its own generator, derived from the shim's
@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import Delay, ExpDelay, FixedDelay, UniformDelay, parse_delay
+from ..config import Delay, ExpDelay, FixedDelay, QuantileDelay, UniformDelay, parse_delay
 
-__all__ = ["Delay", "ExpDelay", "FixedDelay", "Link", "Shim", "UniformDelay", "parse_delay"]
+__all__ = ["Delay", "ExpDelay", "FixedDelay", "Link", "QuantileDelay", "Shim", "UniformDelay", "parse_delay"]
 
 Link = tuple[int, int]
 """(src, dst) endpoints of a message, each WORLD (-1) or a module id."""
@@ -26,7 +26,7 @@ class Shim:
 
     def __init__(self, delay: Delay, loss: float, rng: np.random.Generator, per_link: bool) -> None:
         """``rng`` draws for every link, or with ``per_link`` only lends its SeedSequence."""
-        if not isinstance(delay, (FixedDelay, UniformDelay, ExpDelay)):
+        if not isinstance(delay, (FixedDelay, UniformDelay, ExpDelay, QuantileDelay)):
             raise TypeError(f"delay {delay!r} must come from parse_delay()")
         if not 0.0 <= loss <= 1.0:
             raise ValueError(f"loss={loss!r} is invalid; use a probability in [0, 1]")
