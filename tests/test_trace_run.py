@@ -369,6 +369,7 @@ def test_timing_reads_every_agreement_message_and_sync_rounds_mix_fresh_values(t
     round k's values after they came: staleness 0 for nearly all of them (the recorder's clock stands
     in for the module's, so a few may look one round old)."""
     from srmr_actors.config import parse_delay
+    from srmr_actors.trace.calibration import calibrate
     from srmr_actors.trace.timing import agreement_timing
     from tools.flags import _delay_arg
     from tools.trace_cli import timing
@@ -389,3 +390,23 @@ def test_timing_reads_every_agreement_message_and_sync_rounds_mix_fresh_values(t
     np.testing.assert_allclose(measured.quantiles, np.quantile(t.all_delays_s, np.linspace(0, 1, 21)), atol=1e-7)
     with pytest.raises(argparse.ArgumentTypeError, match="is not an MCAP trace"):
         _delay_arg(f"trace:{tmp_path / 'timing.json'}")
+    assert t.intervals_s.size > 0 and (t.intervals_s >= 0).all() and summary["round_time_spec"].startswith("quantiles:")
+    with pytest.raises(ValueError, match="sync agreement"):
+        calibrate(read_trace(trace_path))  # sync rounds mix fresh values: nothing to calibrate
+
+
+def test_the_twin_of_a_traced_async_run_draws_its_delays_and_round_times_and_mixes_alike(tmp_path):
+    """srmr trace calibrate: the twin takes the trace's delays and round intervals; its staleness
+    sample lies beside the run's (what the statistic says of them is docs/AGREEMENT.md's to report)."""
+    from srmr_actors.trace.calibration import calibrate
+    from tools.trace_cli import calibrate as calibrate_cli
+
+    cfg = CFG.replace(shape="3x2", episodes=4, steps=6, mode="async", staleness=1)
+    result = run_actors(cfg, _opts(), tmp_path, trace=tmp_path / "run.mcap")
+    assert result.stop_reason == "finished"
+    c = calibrate(read_trace(tmp_path / "run.mcap"))
+    assert c.twin.agree_delay.startswith("quantiles:") and c.twin.round_time.startswith("quantiles:")
+    assert c.twin.episodes == cfg.episodes and c.traced.size > 0 and c.replayed.size > 0
+    assert 0.0 <= c.ks <= 1.0 and sum(c.shares(c.replayed).values()) == pytest.approx(1.0)
+    doc = calibrate_cli(tmp_path / "run.mcap", json_out=tmp_path / "cal.json")
+    assert json.loads((tmp_path / "cal.json").read_text())["ks"] == doc["ks"] == c.ks  # deterministic twin

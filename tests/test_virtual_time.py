@@ -61,3 +61,19 @@ def test_a_trial_resumed_from_its_checkpoint_ends_as_one_never_interrupted(tmp_p
     assert saved == [15]
     np.testing.assert_array_equal(resumed.theta, whole.theta)
     np.testing.assert_array_equal(resumed.rewards, whole.rewards)
+
+
+def test_the_twin_records_how_stale_each_mixed_value_was_and_ks_compares_two_samples():
+    """Staleness 0 waits for every neighbour's round k before mixing: nothing mixed is behind. A
+    staleness bound of 2 with delays far above the round time mixes before anything came, mostly."""
+    from srmr_actors.trace.calibration import ks_statistic, twin_staleness
+
+    base = RunConfig(shape="3x2", episodes=3, steps=6, learner="agree-all", rounds=4, seed=2, mode="async")
+    waits = twin_staleness(base.replace(staleness=0, round_time="uniform:0.9ms:1.1ms"))
+    assert waits.size > 0 and not waits.any()
+    late = twin_staleness(base.replace(staleness=2, agree_delay="quantiles:50ms,60ms", round_time="1ms"))
+    assert (late == -1).mean() > 0.5 and late.max() <= 2
+    expect = max((late == -1).mean(), (late > 0).mean())  # the CDFs differ most below 0 or at 0
+    assert ks_statistic(waits, waits) == 0.0 and ks_statistic(waits, late) == pytest.approx(expect)
+    with pytest.raises(ValueError, match="sync"):
+        twin_staleness(base.replace(mode="sync"))

@@ -39,18 +39,25 @@ def _shape_arg(value: str) -> str:
     raise argparse.ArgumentTypeError(f"{value!r} is neither WxH (e.g. 5x3) nor a readable ASCII shape file")
 
 
-def _delay_arg(text: str) -> str:
-    """A delay spec as given, or ``trace:FILE.mcap``: the distribution of the agreement delays that
-    trace recorded, as the ``quantiles:`` spec ``srmr trace timing`` prints (the config keeps that)."""
-    if not text.startswith("trace:"):
-        return text
-    from srmr_actors.trace.reader import read_trace
-    from srmr_actors.trace.timing import agreement_timing, delay_spec
+def _measured(what: str):
+    """The type of a distribution flag: a spec as given, or ``trace:FILE.mcap``, the distribution of
+    ``what`` that trace recorded ("delays": the agreement messages'; "intervals": between a module's
+    rounds), as the ``quantiles:`` spec ``srmr trace timing`` prints (the config keeps that)."""
+    def parse(text: str) -> str:
+        if not text.startswith("trace:"):
+            return text
+        from srmr_actors.trace.reader import read_trace
+        from srmr_actors.trace.timing import agreement_timing, delay_spec
 
-    try:
-        return delay_spec(agreement_timing(read_trace(text.removeprefix("trace:"))).all_delays_s)
-    except (OSError, ValueError) as exc:
-        raise argparse.ArgumentTypeError(f"{text}: {exc}") from None
+        try:
+            timing = agreement_timing(read_trace(text.removeprefix("trace:")))
+            return delay_spec(timing.all_delays_s if what == "delays" else timing.intervals_s)
+        except (OSError, ValueError) as exc:
+            raise argparse.ArgumentTypeError(f"{text}: {exc}") from None
+    return parse
+
+
+_delay_arg, _round_time_arg = _measured("delays"), _measured("intervals")
 
 
 _FLAGS: dict[str, dict] = {
@@ -76,8 +83,8 @@ _FLAGS: dict[str, dict] = {
     "agree_delay": dict(flags=("--delay",), type=_delay_arg, metavar="D", help="async mode in process: each "
                         "agreement message's delay in virtual time, per link: 2ms, uniform:1ms:5ms, exp:2ms, "
                         "quantiles:Q0,...,Qm, or trace:FILE.mcap (the delays a traced run measured)"),
-    "round_time": dict(type=_delay_arg, metavar="D", help="async mode in process: each module's compute time per "
-                       "agreement round, "
+    "round_time": dict(type=_round_time_arg, metavar="D", help="async mode in process: each module's compute time "
+                       "per agreement round (trace:FILE.mcap: the intervals between a traced run's rounds), "
                        "in virtual time, a distribution like --delay"),
     "activation": dict(choices=ACTIVATIONS, help="turn model: sequential (each module sees the lattice the modules "
                        "before it left), snapshot (all see the start-of-step lattice), free (the actor engine only: "

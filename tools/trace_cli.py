@@ -178,6 +178,8 @@ def timing(path: str | Path, json_out: str | Path | None = None) -> dict:
           + (", ".join(f"q{float(k):g} {v * 1e3:.3f}" for k, v in q.items()) if q else "none"))
     if summary["delay_spec"]:
         print(f"to draw these delays in virtual time: --delay {summary['delay_spec']} (or --delay trace:{path})")
+    if summary["round_time_spec"]:
+        print(f"and these round intervals: --round-time {summary['round_time_spec']} (or --round-time trace:{path})")
     hist = summary["staleness_histogram"]
     total = sum(hist.values()) + summary["mixed_before_any_arrival"]
     print("staleness of mixed neighbour values (rounds behind: share): "
@@ -186,6 +188,25 @@ def timing(path: str | Path, json_out: str | Path | None = None) -> dict:
     if json_out is not None:
         write_json(json_out, summary)
     return summary
+
+
+def calibrate(path: str | Path, round_time: str | None = None, json_out: str | Path | None = None) -> dict:
+    """``srmr trace calibrate FILE [--round-time D] [--json OUT]``: the twin's staleness beside the trace's."""
+    from srmr_actors.files import write_json
+    from srmr_actors.trace.calibration import calibrate as twin_beside
+
+    c = twin_beside(read_trace(path), round_time=round_time)
+    traced, twin = c.shares(c.traced), c.shares(c.replayed)
+    print(f"twin: {c.twin.episodes} episodes in virtual time, --delay trace:{path}, --loss {c.twin.agree_loss:g}, "
+          f"--round-time {c.twin.round_time}")
+    print("staleness of mixed neighbour values (rounds behind: traced run / twin): "
+          + ", ".join(f"{k}: {traced[k]:.1%} / {twin[k]:.1%}" for k in traced))
+    print(f"two-sample KS statistic {c.ks:.3f} (n = {c.traced.size} traced, {c.replayed.size} twin)")
+    doc = {"twin_config": c.twin.to_dict(), "traced": traced, "twin": twin, "ks": c.ks,
+           "n_traced": int(c.traced.size), "n_twin": int(c.replayed.size)}
+    if json_out is not None:
+        write_json(json_out, doc)
+    return doc
 
 
 def export(path: str | Path, json_out: str | Path, *, lattice: bool = False) -> dict[str, int]:
@@ -245,6 +266,11 @@ def _info(args: argparse.Namespace) -> int:
 
 def _timing(args: argparse.Namespace) -> int:
     timing(args.file, args.json)
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    calibrate(args.file, args.round_time, args.json)
     return 0
 
 
@@ -315,6 +341,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("file", help="MCAP trace of a run (srmr run --trace)")
     q.add_argument("--json", metavar="OUT.json", help="also write the quantiles and the histogram as JSON")
     q.set_defaults(func=_timing)
+    q = tsub.add_parser("calibrate", help="the virtual-time twin of a traced async run, with the delays the trace "
+                        "measured: how stale the values its modules mixed were, beside the run's")
+    q.add_argument("file", help="MCAP trace of an async run (srmr run --mode async --trace)")
+    q.add_argument("--round-time", metavar="D", default=None, help="each module's compute time per round in virtual "
+                   "time, a distribution like --delay (default: the run config's)")
+    q.add_argument("--json", metavar="OUT.json", help="also write both histograms and the statistic as JSON")
+    q.set_defaults(func=_calibrate)
     q = tsub.add_parser("export", help="write the trace again with JSON-encoded messages, for generic MCAP viewers")
     q.add_argument("file", help="MCAP trace")
     q.add_argument("--json", required=True, metavar="OUT.mcap", help="the MCAP file to write (JSON channels, "

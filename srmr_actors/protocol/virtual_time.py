@@ -27,9 +27,19 @@ _READY, _ARRIVAL = 0, 1
 _SENDING, _WAITING, _DONE = 0, 1, 2
 
 
-def agree_in_virtual_time(cfg: RunConfig, episode: int, cores: dict[int, ModuleCore], rewards: list[Reward]) -> None:
+def _behind(inbox: AgreementInbox, episode: int, j: int, k: int) -> int:
+    """Rounds neighbour j's freshest value of this agreement lags round k (0 if ahead; -1: none)."""
+    got = inbox.latest(episode, j, k)
+    return -1 if got is None else max(0, k - got[0])
+
+
+def agree_in_virtual_time(cfg: RunConfig, episode: int, cores: dict[int, ModuleCore], rewards: list[Reward],
+                          staleness: list[int] | None = None) -> None:
     """The agreement, update and theta mixing of episode ``episode`` of every module with a reward
-    message in ``rewards`` (ascending module id), in virtual time; the cores end in the next episode."""
+    message in ``rewards`` (ascending module id), in virtual time; the cores end in the next episode.
+    ``staleness`` gets, for each neighbour value a module mixes before it sends again, how many rounds
+    behind the round the module last sent it is (-1: nothing of that agreement had arrived), as
+    ``srmr trace timing`` reads it off a trace."""
     delay, work = ((*d.code, d.table) for d in (parse_delay(cfg.agree_delay), parse_delay(cfg.round_time)))
     body = {rw.module: rw.body for rw in rewards}
     current = {i: cores[i].agreement(episode, body[i]) for i in body}
@@ -72,8 +82,11 @@ def agree_in_virtual_time(cfg: RunConfig, episode: int, cores: dict[int, ModuleC
             if kind == _ARRIVAL and need >= 0 and not inbox[i].fresh(episode, ag.nbrs, need):
                 continue
             token[i] += 1
+            behind = [] if staleness is None else [_behind(inbox[i], episode, j, ag.wire_round) for j in ag.nbrs]
             ag.take_latest(inbox[i])
             if not ag.done(t):
+                if staleness is not None:  # a mix a send follows: what a trace shows of it
+                    staleness.extend(behind)
                 status[i] = _SENDING
                 u = counter_uniform(cfg.seed, ROUND_TIME, episode, i, -1, ag.wire_round - 1)
                 push(t + sample_delay(*work, u), _READY, i, token[i], 0)

@@ -5,6 +5,8 @@ with ``srmr run --trace``:
 
 - **delay**: each agreement message's receipt at the recorder minus its sender's stamp — on one
   host, the delivery delay the module processes saw, up to the recorder's own scheduling;
+- **round interval**: a module's round-(k + 1) stamp minus its round-k stamp (its wait and its
+  compute time of a round: what the twin's round time stands for);
 - **staleness**: a module's round-k message is sent right after it mixed round k − 1, so for each
   neighbour the freshest round of the same agreement the recorder had received by that send stands
   for what the module had: (k − 1) minus that round, or "none" when nothing had come.
@@ -47,20 +49,25 @@ class AgreementTiming:
     staleness: np.ndarray
     none_yet: int
     """Mixed neighbour values for which nothing of that agreement had arrived yet."""
+    intervals_s: np.ndarray
+    """A module's sender stamp of round k + 1 minus that of round k, within one agreement: its wait
+    and its compute time of one round, which the twin's ``--round-time`` stands for."""
 
     @property
     def all_delays_s(self) -> np.ndarray:
         return np.concatenate(list(self.delays_s.values())) if self.delays_s else np.zeros(0)
 
     def summary(self) -> dict:
-        """Quantiles of the delay (and the ``--delay`` spec that draws from them), the staleness
-        histogram: what ``srmr trace timing`` prints and writes."""
+        """Quantiles of the delay (and the ``--delay`` spec that draws from them, and the
+        ``--round-time`` spec of the round intervals), the staleness histogram: what ``srmr trace
+        timing`` prints and writes."""
         d = self.all_delays_s
         q = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.99, 1.0)
         hist = np.bincount(self.staleness, minlength=1) if self.staleness.size else np.zeros(0, np.int64)
         return {"messages": int(d.size), "delay_quantiles_s": dict(zip(map(str, q), np.quantile(d, q).tolist()))
                 if d.size else {}, "delay_mean_s": float(d.mean()) if d.size else None,
                 "delay_spec": delay_spec(d) if d.size else None,
+                "round_time_spec": delay_spec(self.intervals_s) if self.intervals_s.size else None,
                 "staleness_histogram": {str(k): int(v) for k, v in enumerate(hist)},
                 "mixed_before_any_arrival": self.none_yet}
 
@@ -89,7 +96,10 @@ def agreement_timing(trace: Trace) -> AgreementTiming:
     delays: dict[int, list[float]] = defaultdict(list)
     for (_, mid), by_round in sent.items():
         delays[mid].extend((log - stamp) / 1e9 for stamp, log in by_round.values())
-    stale, none_yet = [], 0
+    stale, none_yet, intervals = [], 0, []
+    for by_round in sent.values():
+        intervals += [(by_round[k + 1][0] - by_round[k][0]) / 1e9 for k in by_round
+                      if k + 1 in by_round and (k < rounds) == (k + 1 < rounds)]
     for (ep, i), by_round in sent.items():
         for k, (stamp, _) in by_round.items():
             mixed = k - 1
@@ -102,7 +112,7 @@ def agreement_timing(trace: Trace) -> AgreementTiming:
                 else:
                     stale.append(max(0, mixed - fresh))
     return AgreementTiming({mid: np.array(v) for mid, v in sorted(delays.items())},
-                           np.array(stale, dtype=np.int64), none_yet)
+                           np.array(stale, dtype=np.int64), none_yet, np.array(intervals))
 
 
 def _freshest(by_round: dict[int, tuple[int, int]], before_ns: int, reward_phase: bool, rounds: int) -> int | None:
