@@ -37,7 +37,8 @@ _INDIRECT = "zenoh's callback thread"
 in native code (it cannot tell that wait from work)."""
 _ROLES = (("world", re.compile(r"world_service\.py|serve_world")),
           ("modules", re.compile(r"module_actor\.py|host_modules")))
-_PHASES = (("turn", re.compile(r"on_obs|_answer \(|on_act|_advance|_play \(|serve_acts|_sequential|_snapshot|_ask \(")),
+_PHASES = (("turn", re.compile(r"on_obs|on_turns|_answer \(|_answer_turns|on_acts?|_advance|_play \(|serve_acts|_sequential|"
+                            r"_snapshot|_ask \(")),
            ("agreement", re.compile(r"serve_agree|_agree|finish_episode|serve_rewards|_end_of_episode")))
 
 
