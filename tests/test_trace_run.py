@@ -408,5 +408,7 @@ def test_the_twin_of_a_traced_async_run_draws_its_delays_and_round_times_and_mix
     assert c.twin.agree_delay.startswith("quantiles:") and c.twin.round_time.startswith("quantiles:")
     assert c.twin.episodes == cfg.episodes and c.traced.size > 0 and c.replayed.size > 0
     assert 0.0 <= c.ks <= 1.0 and sum(c.shares(c.replayed).values()) == pytest.approx(1.0)
+    for d in (c.disagreement_traced, c.disagreement_twin):  # per reward round, as a share of round 0's
+        assert d.size == cfg.rounds and d[0] == 1.0 and (d >= 0).all()
     doc = calibrate_cli(tmp_path / "run.mcap", json_out=tmp_path / "cal.json")
     assert json.loads((tmp_path / "cal.json").read_text())["ks"] == doc["ks"] == c.ks  # deterministic twin

@@ -202,8 +202,12 @@ def calibrate(path: str | Path, round_time: str | None = None, json_out: str | P
     print("staleness of mixed neighbour values (rounds behind: traced run / twin): "
           + ", ".join(f"{k}: {traced[k]:.1%} / {twin[k]:.1%}" for k in traced))
     print(f"two-sample KS statistic {c.ks:.3f} (n = {c.traced.size} traced, {c.replayed.size} twin)")
+    print("disagreement per reward round, share of round 0's (traced run / twin): "
+          + ", ".join(f"{k}: {a:.2f} / {b:.2f}" for k, (a, b) in enumerate(zip(c.disagreement_traced,
+                                                                               c.disagreement_twin))))
     doc = {"twin_config": c.twin.to_dict(), "traced": traced, "twin": twin, "ks": c.ks,
-           "n_traced": int(c.traced.size), "n_twin": int(c.replayed.size)}
+           "n_traced": int(c.traced.size), "n_twin": int(c.replayed.size),
+           "disagreement_traced": c.disagreement_traced.tolist(), "disagreement_twin": c.disagreement_twin.tolist()}
     if json_out is not None:
         write_json(json_out, doc)
     return doc

@@ -34,12 +34,13 @@ def _behind(inbox: AgreementInbox, episode: int, j: int, k: int) -> int:
 
 
 def agree_in_virtual_time(cfg: RunConfig, episode: int, cores: dict[int, ModuleCore], rewards: list[Reward],
-                          staleness: list[int] | None = None) -> None:
+                          staleness: list[int] | None = None, sent: list[tuple[int, int, dict]] | None = None) -> None:
     """The agreement, update and theta mixing of episode ``episode`` of every module with a reward
     message in ``rewards`` (ascending module id), in virtual time; the cores end in the next episode.
     ``staleness`` gets, for each neighbour value a module mixes before it sends again, how many rounds
     behind the round the module last sent it is (-1: nothing of that agreement had arrived), as
-    ``srmr trace timing`` reads it off a trace."""
+    ``srmr trace timing`` reads it off a trace; ``sent`` gets (module, wire round, body) of every value
+    sent, as a trace holds them."""
     delay, work = ((*d.code, d.table) for d in (parse_delay(cfg.agree_delay), parse_delay(cfg.round_time)))
     body = {rw.module: rw.body for rw in rewards}
     current = {i: cores[i].agreement(episode, body[i]) for i in body}
@@ -69,6 +70,8 @@ def agree_in_virtual_time(cfg: RunConfig, episode: int, cores: dict[int, ModuleC
         if kind == _READY and status[i] == _SENDING and ag.round < (cfg.theta_rounds if mixing[i] else cfg.rounds):
             k = ag.wire_round
             out = ag.outgoing()
+            if sent is not None:
+                sent.append((i, k, out))
             for j in ag.nbrs:
                 if counter_uniform(cfg.seed, LINK_LOSS, episode, i, j, k) >= cfg.agree_loss:
                     u = counter_uniform(cfg.seed, LINK_DELAY, episode, i, j, k)

@@ -6,7 +6,9 @@ the intervals between its consecutive rounds there (``--round-time trace:FILE``)
 loss, through the
 protocol's own virtual-time driver, which records the staleness of every value a module mixes as
 ``srmr trace timing`` reads it off the trace. The two staleness distributions are compared by the
-two-sample Kolmogorov-Smirnov statistic over rounds behind ("none yet" counted as -1).
+two-sample Kolmogorov-Smirnov statistic over rounds behind ("none yet" counted as -1), and the
+disagreement over the reward rounds (max - min of the modules' estimates sent in round k, as a share
+of round 0's, the mean over episodes) of the run and of its twin.
 """
 
 from __future__ import annotations
@@ -19,10 +21,13 @@ from ..config import RunConfig
 from ..protocol import ModuleCore, WorldEpisode, play
 from ..protocol.virtual_time import agree_in_virtual_time
 from ..streams import world_rng
+from ..transport import keys
+from ..transport.codec import Reject, decode
+from ..transport.messages import AGREE
 from .reader import Trace
 from .timing import agreement_timing, delay_spec
 
-__all__ = ["Calibration", "calibrate", "ks_statistic", "twin_staleness"]
+__all__ = ["Calibration", "calibrate", "ks_statistic", "relative_disagreement", "twin_agreement", "twin_staleness"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +37,9 @@ class Calibration:
     twin: RunConfig
     traced: np.ndarray
     replayed: np.ndarray
+    disagreement_traced: np.ndarray
+    """Per reward round k: max - min of the estimates sent in round k over round 0's, mean over episodes."""
+    disagreement_twin: np.ndarray
 
     @property
     def ks(self) -> float:
@@ -53,19 +61,44 @@ def ks_statistic(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(fa - fb).max())
 
 
-def twin_staleness(cfg: RunConfig) -> np.ndarray:
-    """The staleness of every mixed neighbour value over cfg.episodes episodes of the protocol played
-    offline, agreement in virtual time (slow: Python; a few hundred 5x3 episodes take seconds)."""
+def relative_disagreement(per_episode: list[np.ndarray]) -> np.ndarray:
+    """The mean over episodes of each round's disagreement as a share of its round 0's (episodes
+    whose round 0 already agreed, or that lack rounds, left out)."""
+    rounds = max((len(d) for d in per_episode), default=0)
+    kept = [d / d[0] for d in per_episode if len(d) == rounds and d[0] > 0]
+    return np.mean(kept, axis=0) if kept else np.zeros(0)
+
+
+def _spread(sent: list[tuple[int, int, dict]], rounds: int) -> np.ndarray:
+    """max - min over the modules of the estimate each sent in reward round k, k = 0..rounds-1."""
+    est: dict[int, list[float]] = {}
+    for _, k, body in sent:
+        if k < rounds and body["w"] != 0:
+            est.setdefault(k, []).append(body["r"] / body["w"])
+    return np.array([max(est[k]) - min(est[k]) for k in sorted(est)])
+
+
+def twin_agreement(cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The staleness of every mixed neighbour value, and the relative disagreement per reward round,
+    over cfg.episodes episodes of the protocol played offline, agreement in virtual time (slow:
+    Python; a few hundred 5x3 episodes take seconds)."""
     if cfg.mode != "async":
         raise ValueError(f"mode {cfg.mode}: staleness is async agreement's; the twin of a sync run mixes fresh values")
     cores = {i: ModuleCore(i, cfg) for i in range(cfg.n_modules)}
-    rng, out = world_rng(cfg.seed), []
+    rng, out, spreads = world_rng(cfg.seed), [], []
     for ep in range(cfg.episodes):
         world = WorldEpisode(cfg, ep, rng, alive=range(cfg.n_modules))
         play(world, lambda ask, ep=ep: cores[ask.module].act(ep, ask.t, ask.body)["a"])
         rewards, _ = world.rewards()
-        agree_in_virtual_time(cfg, ep, cores, rewards, staleness=out)
-    return np.array(out, dtype=np.int64)
+        sent: list[tuple[int, int, dict]] = []
+        agree_in_virtual_time(cfg, ep, cores, rewards, staleness=out, sent=sent)
+        spreads.append(_spread(sent, cfg.rounds))
+    return np.array(out, dtype=np.int64), relative_disagreement(spreads)
+
+
+def twin_staleness(cfg: RunConfig) -> np.ndarray:
+    """The staleness of every value the twin's modules mixed (see :func:`twin_agreement`)."""
+    return twin_agreement(cfg)[0]
 
 
 def calibrate(trace: Trace, round_time: str | None = None) -> Calibration:
@@ -79,4 +112,26 @@ def calibrate(trace: Trace, round_time: str | None = None) -> Calibration:
     twin = cfg.replace(agree_delay=delay_spec(timing.all_delays_s), agree_loss=loss,
                        round_time=round_time or delay_spec(timing.intervals_s))
     traced = np.concatenate([timing.staleness, np.full(timing.none_yet, -1, np.int64)])
-    return Calibration(twin, traced, twin_staleness(twin))
+    stale, disagreement = twin_agreement(twin)
+    return Calibration(twin, traced, stale, relative_disagreement(_traced_spreads(trace)), disagreement)
+
+
+def _traced_spreads(trace: Trace) -> list[np.ndarray]:
+    """Per episode, the disagreement of each reward round (``render.convergence``'s, for every
+    episode in one pass over the trace)."""
+    cfg, run = trace.config, trace.run_id("calibrate")
+    n = cfg.n_modules
+    sent: dict[int, list[tuple[int, int, dict]]] = {}
+    seen: set[tuple[int, int, int]] = set()
+    for m in trace.messages:
+        try:
+            key_run, kind, mid = keys.parse(m.key)
+            if key_run != run or kind != "agree":
+                continue
+            msg = decode(m.payload, AGREE, run=run, senders=range(n), limits={"n_modules": n})
+        except (ValueError, Reject):
+            continue
+        if msg.src == mid and (msg.ep, msg.t, mid) not in seen:  # the first copy, as convergence takes it
+            seen.add((msg.ep, msg.t, mid))
+            sent.setdefault(msg.ep, []).append((mid, msg.t, msg.body))
+    return [_spread(v, cfg.rounds) for _, v in sorted(sent.items())]
