@@ -66,7 +66,10 @@ def test_a_trial_resumed_from_its_checkpoint_ends_as_one_never_interrupted(tmp_p
 def test_the_twin_records_how_stale_each_mixed_value_was_and_ks_compares_two_samples():
     """Staleness 0 waits for every neighbour's round k before mixing: nothing mixed is behind. A
     staleness bound of 2 with delays far above the round time mixes before anything came, mostly."""
-    from srmr_actors.trace.calibration import ks_statistic, twin_staleness
+    from srmr_actors.trace.calibration import ks_statistic, twin_agreement
+
+    def twin_staleness(cfg):
+        return twin_agreement(cfg)[0]
 
     base = RunConfig(shape="3x2", episodes=3, steps=6, learner="agree-all", rounds=4, seed=2, mode="async")
     waits = twin_staleness(base.replace(staleness=0, round_time="uniform:0.9ms:1.1ms"))

@@ -27,7 +27,7 @@ from ..transport.messages import AGREE
 from .reader import Trace
 from .timing import agreement_timing, delay_spec
 
-__all__ = ["Calibration", "calibrate", "ks_statistic", "relative_disagreement", "twin_agreement", "twin_staleness"]
+__all__ = ["Calibration", "calibrate", "ks_statistic", "relative_disagreement", "twin_agreement"]
 
 
 @dataclass(frozen=True)
@@ -95,10 +95,6 @@ def twin_agreement(cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
         spreads.append(_spread(sent, cfg.rounds))
     return np.array(out, dtype=np.int64), relative_disagreement(spreads)
 
-
-def twin_staleness(cfg: RunConfig) -> np.ndarray:
-    """The staleness of every value the twin's modules mixed (see :func:`twin_agreement`)."""
-    return twin_agreement(cfg)[0]
 
 
 def calibrate(trace: Trace, round_time: str | None = None) -> Calibration:
