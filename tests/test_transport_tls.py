@@ -82,11 +82,11 @@ def test_a_process_without_its_certificate_is_told_which_are_there(certs):
 
 def test_grants_confine_each_role_to_its_keys():
     puts, tokens = role_grants(Role("modules-3-4", (3, 4)), "r1")
-    assert puts == ["srmr/r1/m/3/act", "srmr/r1/m/3/agree", "srmr/r1/m/3/stats",
-                    "srmr/r1/m/4/act", "srmr/r1/m/4/agree", "srmr/r1/m/4/stats"]
+    assert puts == ["srmr/r1/m/3/act", "srmr/r1/m/3/acts", "srmr/r1/m/3/agree", "srmr/r1/m/3/stats",
+                    "srmr/r1/m/4/act", "srmr/r1/m/4/acts", "srmr/r1/m/4/agree", "srmr/r1/m/4/stats"]
     assert tokens == ["srmr/r1/alive/m/3", "srmr/r1/alive/m/4"]
-    assert role_grants(Role("world"), "r1") == (["srmr/r1/world/ctl", "srmr/r1/m/*/obs", "srmr/r1/m/*/reward",
-                                                 "srmr/r1/@view/frame"],
+    assert role_grants(Role("world"), "r1") == (["srmr/r1/world/ctl", "srmr/r1/world/turns", "srmr/r1/m/*/obs",
+                                                 "srmr/r1/m/*/reward", "srmr/r1/@view/frame"],
                                                 ["srmr/r1/alive/world", "srmr/r1/alive/config/*"])
     assert role_grants(Role("recorder"), "r1") == ([], [])
 
