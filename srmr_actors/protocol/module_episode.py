@@ -230,7 +230,6 @@ class ModuleCore:
                 "agree_sent": float(agree_sent), "decisions": float(self.learner.decisions)}
 
 
-
 def answer_turns(cores: Mapping[int, ModuleCore], ep: int, t: int, turns: dict) -> tuple[dict | None, list[Reject]]:
     """A process's ACTS body answering the TURNS body ``turns`` of (ep, t) for the modules of
     ``cores`` it names (None: it names none of them, or none could answer), and the refusals of

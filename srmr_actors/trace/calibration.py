@@ -21,10 +21,8 @@ from ..config import RunConfig
 from ..protocol import ModuleCore, WorldEpisode, play
 from ..protocol.virtual_time import agree_in_virtual_time
 from ..streams import world_rng
-from ..transport import keys
-from ..transport.codec import Reject, decode
-from ..transport.messages import AGREE
 from .reader import Trace
+from .render import round_estimates
 from .timing import agreement_timing, delay_spec
 
 __all__ = ["Calibration", "calibrate", "ks_statistic", "relative_disagreement", "twin_agreement"]
@@ -69,13 +67,18 @@ def relative_disagreement(per_episode: list[np.ndarray]) -> np.ndarray:
     return np.mean(kept, axis=0) if kept else np.zeros(0)
 
 
-def _spread(sent: list[tuple[int, int, dict]], rounds: int) -> np.ndarray:
-    """max - min over the modules of the estimate each sent in reward round k, k = 0..rounds-1."""
-    est: dict[int, list[float]] = {}
-    for _, k, body in sent:
+def _spread(by_round: dict[int, dict[int, float]]) -> np.ndarray:
+    """max - min over the modules of the estimate each sent in reward round k, k in order."""
+    return np.array([max(by_round[k].values()) - min(by_round[k].values()) for k in sorted(by_round)])
+
+
+def _estimates(sent: list[tuple[int, int, dict]], rounds: int) -> dict[int, dict[int, float]]:
+    """Reward round k -> module -> the estimate r/w it sent (``render.round_estimates`` of one episode)."""
+    est: dict[int, dict[int, float]] = {}
+    for i, k, body in sent:
         if k < rounds and body["w"] != 0:
-            est.setdefault(k, []).append(body["r"] / body["w"])
-    return np.array([max(est[k]) - min(est[k]) for k in sorted(est)])
+            est.setdefault(k, {}).setdefault(i, body["r"] / body["w"])
+    return est
 
 
 def twin_agreement(cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -92,7 +95,7 @@ def twin_agreement(cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
         rewards, _ = world.rewards()
         sent: list[tuple[int, int, dict]] = []
         agree_in_virtual_time(cfg, ep, cores, rewards, staleness=out, sent=sent)
-        spreads.append(_spread(sent, cfg.rounds))
+        spreads.append(_spread(_estimates(sent, cfg.rounds)))
     return np.array(out, dtype=np.int64), relative_disagreement(spreads)
 
 
@@ -109,25 +112,6 @@ def calibrate(trace: Trace, round_time: str | None = None) -> Calibration:
                        round_time=round_time or delay_spec(timing.intervals_s))
     traced = np.concatenate([timing.staleness, np.full(timing.none_yet, -1, np.int64)])
     stale, disagreement = twin_agreement(twin)
-    return Calibration(twin, traced, stale, relative_disagreement(_traced_spreads(trace)), disagreement)
+    spreads = [_spread(by_round) for _, by_round in sorted(round_estimates(trace).items())]
+    return Calibration(twin, traced, stale, relative_disagreement(spreads), disagreement)
 
-
-def _traced_spreads(trace: Trace) -> list[np.ndarray]:
-    """Per episode, the disagreement of each reward round (``render.convergence``'s, for every
-    episode in one pass over the trace)."""
-    cfg, run = trace.config, trace.run_id("calibrate")
-    n = cfg.n_modules
-    sent: dict[int, list[tuple[int, int, dict]]] = {}
-    seen: set[tuple[int, int, int]] = set()
-    for m in trace.messages:
-        try:
-            key_run, kind, mid = keys.parse(m.key)
-            if key_run != run or kind != "agree":
-                continue
-            msg = decode(m.payload, AGREE, run=run, senders=range(n), limits={"n_modules": n})
-        except (ValueError, Reject):
-            continue
-        if msg.src == mid and (msg.ep, msg.t, mid) not in seen:  # the first copy, as convergence takes it
-            seen.add((msg.ep, msg.t, mid))
-            sent.setdefault(msg.ep, []).append((mid, msg.t, msg.body))
-    return [_spread(v, cfg.rounds) for _, v in sorted(sent.items())]

@@ -23,7 +23,7 @@ from srmr_actors.transport.messages import ACT, ACTS, AGREE, OBS, REWARD, STATS,
 from .answers import recorded_answers
 from .reader import Trace
 
-__all__ = ["Convergence", "convergence", "convergence_png", "episode_frames", "episodes"]
+__all__ = ["Convergence", "convergence", "convergence_png", "episode_frames", "episodes", "round_estimates"]
 
 
 def _decoded(trace: Trace, kind: str, schema, n: int):
@@ -97,13 +97,20 @@ class Convergence:
     """How many modules' round-k values the trace holds."""
 
 
+def round_estimates(trace: Trace) -> dict[int, dict[int, dict[int, float]]]:
+    """Episode -> reward round k -> module -> the estimate r/w it sent in round k (its first copy;
+    theta rounds left out), for every episode in one pass over the trace."""
+    n = trace.config.n_modules
+    values: dict[int, dict[int, dict[int, float]]] = {}
+    for mid, msg in _decoded(trace, "agree", AGREE, n):
+        if msg.src == mid and msg.body["w"] != 0 and msg.t < trace.config.rounds:
+            values.setdefault(msg.ep, {}).setdefault(msg.t, {}).setdefault(mid, msg.body["r"] / msg.body["w"])
+    return values
+
+
 def convergence(trace: Trace, episode: int) -> Convergence:
     """Disagreement and error to the exact mean per round; ValueError when the episode has no rounds."""
-    n = trace.config.n_modules
-    values: dict[int, dict[int, float]] = {}
-    for mid, msg in _decoded(trace, "agree", AGREE, n):
-        if msg.ep == episode and msg.src == mid and msg.body["w"] != 0 and msg.t < trace.config.rounds:  # not theta rounds
-            values.setdefault(msg.t, {}).setdefault(mid, msg.body["r"] / msg.body["w"])
+    values = round_estimates(trace).get(episode, {})
     if 0 not in values:
         raise ValueError(f"episode {episode} has no recorded round-0 agreement values (learner "
                          f"{trace.config.learner!r}; the local learner does not agree)")
