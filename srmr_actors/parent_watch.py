@@ -9,7 +9,7 @@ import signal
 import threading
 from multiprocessing.connection import wait
 
-__all__ = ["stop_with_parent"]
+__all__ = ["stop_with_parent", "interrupt_once_on_stop"]
 
 
 def stop_with_parent() -> None:
@@ -23,3 +23,22 @@ def stop_with_parent() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
     threading.Thread(target=watch, name="srmr-parent-watch", daemon=True).start()
+
+
+_interrupted = False
+
+
+def _interrupt_once(signum: int, frame: object) -> None:
+    global _interrupted
+    if not _interrupted:
+        _interrupted = True
+        raise KeyboardInterrupt
+
+
+def interrupt_once_on_stop() -> None:
+    """Ctrl-C and SIGTERM raise KeyboardInterrupt in this process, once however many arrive (Ctrl-C
+    reaches a child from the terminal and again from its parent), so that a trial's own clean stop
+    is not cut short by the second. (A handler, not SIG_IGN: a signal already pending when the
+    disposition changed would be reported as a race.)"""
+    signal.signal(signal.SIGINT, _interrupt_once)
+    signal.signal(signal.SIGTERM, _interrupt_once)

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FLOORS = [
     ("world",),
     ("srmr_actors",),  # the shared modules at the top of srmr_actors/
-    ("srmr_actors.learning",),
+    ("srmr_actors.learning", "srmr_actors.cluster"),
     ("srmr_actors.protocol", "srmr_actors.engine"),
     ("srmr_actors.transport",),
     ("srmr_actors.trace",),

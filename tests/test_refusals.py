@@ -152,3 +152,15 @@ def test_a_stopped_module_process_is_named_as_stalled_not_as_a_world_gone(tmp_pa
     line = [line for line in stderr.splitlines() if "error:" in line]
     assert proc.returncode == 1 and len(line) == 1, stderr
     assert "modules 3-5: stalled: no heartbeat for 1" in line[0] and "world service went away" not in stderr
+
+
+@pytest.mark.parametrize("command", ["learn", "experiment"])
+@pytest.mark.parametrize("address, said", [
+    ("scheduler:8786", "give the Dask scheduler's address"),
+    ("tcp://127.0.0.1", "the address needs a port"),
+    ("tcp://127.0.0.1:1", "nothing answers there"),
+])
+def test_a_cluster_address_that_reaches_no_scheduler_is_one_line(tmp_path, command, address, said):
+    out = tmp_path / "r"
+    args = ["experiment", "stuck-table", "--scale", "tiny"] if command == "experiment" else ["learn", *TINY, "--trials", "2"]
+    assert said in refused(srmr(*args, "--cluster", address, "--out", str(out)), out)

@@ -13,7 +13,7 @@ from srmr_actors.config import IN_PROCESS_ACTIVATIONS
 from srmr_actors.transport.options import ActorOptions
 
 from .config_file import add_out_flags, apply_config_file
-from .flags import ACTOR_FLAGS, add_actor_flags, add_flags, config_from_args, options_from_args
+from .flags import ACTOR_FLAGS, add_actor_flags, add_cluster_flag, add_flags, config_from_args, options_from_args
 
 __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 
@@ -30,7 +30,7 @@ def _learn(args: argparse.Namespace) -> int:
         return 0
     learn(config_from_args(args), args.out, trials=args.trials, procs=args.procs,
           init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet, force=args.force,
-          checkpoint_every=args.checkpoint_every)
+          checkpoint_every=args.checkpoint_every, cluster=args.cluster)
     return 0
 
 
@@ -178,6 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
                   "seed"), choices={"activation": IN_PROCESS_ACTIVATIONS})
     p.add_argument("--trials", type=int, default=1, help="independent trials, seeds seed..seed+N-1 (default: 1)")
     p.add_argument("--procs", type=int, default=None, help="processes for the trials (default: one per core)")
+    add_cluster_flag(p)
     p.add_argument("--init-policy", metavar="NPZ", help="start from this policy's theta")
     p.add_argument("--freeze-init", action="store_true", help="freeze the rows the initial policy gives (non-zero)")
     p.add_argument("--out", default="results/learn", help="results directory (default: results/learn)")

@@ -11,14 +11,15 @@ from srmr_actors.experiments.base import SCALES
 from srmr_actors.experiments.registry import experiment_names
 from srmr_actors.files import holding
 
-from .flags import add_flags
+from .flags import add_cluster_flag, add_flags
 
 __all__ = ["experiment", "register"]
 
 
 def experiment(name: str, *, scale: str = "quick", trials: int | None = None, out: str | None = None,
                procs: int | None = None, seed: int = 0, alpha: float | None = None, report_only: bool = False,
-               retest_steps: list[int] | None = None, quiet: bool = False, actor_trials: int = 1) -> int:
+               retest_steps: list[int] | None = None, quiet: bool = False, actor_trials: int = 1,
+               cluster: str | None = None) -> int:
     """Plan, run what is not finished yet (unless ``report_only``), and write the report; return 0.
 
     With ``retest_steps`` nothing learns: the finished trials' stored policies are tested again at
@@ -30,6 +31,10 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
 
     if actor_trials < 1:
         raise ValueError(f"--actor-trials {actor_trials}: need at least 1")
+    if cluster is not None:
+        from srmr_actors.cluster import check_cluster
+
+        check_cluster(cluster)
     out = out or f"results/experiments/{name}-{scale}"
     plan = plan_experiment(name, out=out, scale=scale, trials=trials, seed=seed, alpha=alpha)
     # a report alone only reads what a running sitting writes; anything else holds the directory
@@ -63,7 +68,7 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
             try:
                 with bar:
                     run_experiment(plan, procs=procs, progress=bar.update, on_trial=finished,
-                                   actor_trials=actor_trials)
+                                   actor_trials=actor_trials, cluster=cluster)
             except KeyboardInterrupt:
                 print(f"{counted(kept[0], 'trial is', 'trials are')} finished and kept in {plan.out}/; "
                       "the same command resumes", file=sys.stderr)
@@ -79,7 +84,7 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
 def _experiment(args: argparse.Namespace) -> int:
     return experiment(args.name, scale=args.scale, trials=args.trials, out=args.out, procs=args.procs,
                       seed=args.seed, alpha=args.alpha, report_only=args.report_only, retest_steps=args.retest,
-                      quiet=args.quiet, actor_trials=args.actor_trials)
+                      quiet=args.quiet, actor_trials=args.actor_trials, cluster=args.cluster)
 
 
 def _horizons(text: str) -> list[int]:
@@ -108,6 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--actor-trials", type=int, default=1, metavar="N",
                    help="trials over Zenoh run at once, each with a world and module processes of its own "
                         "(default: 1)")
+    add_cluster_flag(p)
     add_flags(p, ("alpha", "seed"))
     p.add_argument("--report-only", action="store_true", help="run nothing; report the finished trials")
     p.add_argument("--retest", type=_horizons, default=None, metavar="T[,T...]",

@@ -22,7 +22,7 @@ from world.lattice import SUPPORT_MODES, SUPPORT_RULES
 
 from .config_file import CONFIG_FIELDS, OPTION_FIELDS
 
-__all__ = ["add_flags", "config_from_args", "RUN_FLAGS", "ACTOR_FLAGS", "add_actor_flags", "options_from_args"]
+__all__ = ["add_flags", "add_cluster_flag", "config_from_args", "RUN_FLAGS", "ACTOR_FLAGS", "add_actor_flags", "options_from_args"]
 
 _FIELD_DOCS = {f.name: f for f in fields(RunConfig)}
 
@@ -114,6 +114,13 @@ def add_flags(parser: argparse.ArgumentParser, names: tuple[str, ...] = RUN_FLAG
             spec["help"] = f"{spec['help']} (default: {default if not isinstance(default, str) or default else '-'})"
         flags = spec.pop("flags", ("--" + name.replace("_", "-"),))
         parser.add_argument(*flags, dest=name, default=default, **spec)
+
+
+def add_cluster_flag(parser: argparse.ArgumentParser) -> None:
+    """``--cluster ADDRESS``: the trials as tasks on an existing Dask distributed cluster."""
+    parser.add_argument("--cluster", metavar="ADDRESS", default=None,
+                        help="run each trial as one task on this Dask scheduler, e.g. tcp://scheduler:8786 "
+                             "(needs the cluster extra; default: this machine's cores)")
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:

@@ -77,14 +77,22 @@ def _configured(out: Path) -> RunConfig | None:
 
 def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int | None = None,
           init_policy: str | None = None, freeze_init: bool = False, quiet: bool = False,
-          force: bool = False, resume: bool = False, checkpoint_every: int = 1000) -> list[TrainResult]:
+          force: bool = False, resume: bool = False, checkpoint_every: int = 1000,
+          cluster: str | None = None) -> list[TrainResult]:
     """Run ``trials`` trials (seeds seed, seed+1, ...) and write the results directory ``out``
     (refused if it holds another run, unless ``force`` empties it).
 
     A single trial checkpoints every ``checkpoint_every`` episodes to out/checkpoint.npz;
     ``resume=True`` continues the trial checkpointed in ``out`` (its config, not ``cfg``), and ends
     with the θ the uninterrupted trial would have. Ctrl-C writes the results up to the last checkpoint.
+    With ``cluster`` (a Dask scheduler's address) every trial is one task there, without checkpoints.
     """
+    if cluster is not None:
+        from srmr_actors.cluster import check_cluster
+
+        check_cluster(cluster)
+        if resume:
+            raise ValueError("--resume goes on here from a checkpoint; a trial on --cluster keeps none")
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint-every {checkpoint_every}: need a whole number of episodes >= 1")
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
@@ -101,11 +109,12 @@ def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int
             initial_theta(cfg, cfg.stages[0][0].n, theta0)  # a policy of another shape: refused in one line
     with holding(out):
         return _learn(cfg, Path(out), trials=trials, procs=procs, theta0=theta0, freeze_init=freeze_init,
-                      quiet=quiet, force=force, resume=resume, checkpoint_every=checkpoint_every)
+                      quiet=quiet, force=force, resume=resume, checkpoint_every=checkpoint_every, cluster=cluster)
 
 
 def _learn(cfg: RunConfig | None, out: Path, *, trials: int, procs: int | None, theta0: np.ndarray | None,
-           freeze_init: bool, quiet: bool, force: bool, resume: bool, checkpoint_every: int) -> list[TrainResult]:
+           freeze_init: bool, quiet: bool, force: bool, resume: bool, checkpoint_every: int,
+           cluster: str | None) -> list[TrainResult]:
     frozen = state = None
     if resume:
         state = load_state(out / CHECKPOINT)
@@ -130,12 +139,13 @@ def _learn(cfg: RunConfig | None, out: Path, *, trials: int, procs: int | None, 
     def save(k: int, result: TrainResult) -> None:
         write_result(out / "trials" / f"trial-{k:03d}" if trials > 1 else out, result)
 
-    if trials == 1:
+    if trials == 1 and cluster is None:
         results = [_one_trial(cfg, out, theta0, frozen, state, checkpoint_every, bar, progress)]
         save(0, results[0])
         (out / CHECKPOINT).unlink(missing_ok=True)  # finished: nothing left to resume
     else:
-        results = run_trials(cfgs, procs=procs, theta0=theta0, frozen=frozen, progress=progress, on_result=save)
+        results = run_trials(cfgs, procs=procs, theta0=theta0, frozen=frozen, progress=progress, on_result=save,
+                             cluster=cluster)
     bar.close()
     rewards = np.array([r.rewards for r in results])
     if trials > 1:

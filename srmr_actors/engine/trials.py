@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..config import RunConfig
-from ..parent_watch import stop_with_parent
+from ..parent_watch import interrupt_once_on_stop, stop_with_parent
 from .blocks import TrainResult, train
 
 __all__ = ["run_trials", "pool_map", "spawn_map"]
@@ -72,22 +72,8 @@ def pool_map(worker: Callable, argsets: Sequence[tuple], *, procs: int, progress
         _drain(progress_q, progress, 0.05)
 
 
-_interrupted = False
-
-
-def _interrupt_once(signum: int, frame: object) -> None:
-    """Ctrl-C reaches a spawned worker from the terminal and again from its parent: one interrupt,
-    so that the worker's own clean stop is not cut short by the second. (A handler, not SIG_IGN:
-    a signal already pending when the disposition changed would be reported as a race.)"""
-    global _interrupted
-    if not _interrupted:
-        _interrupted = True
-        raise KeyboardInterrupt
-
-
 def _spawned(worker: Callable, index: int, args: tuple, progress_q: mp.Queue, results_q: mp.Queue) -> None:
-    signal.signal(signal.SIGINT, _interrupt_once)
-    signal.signal(signal.SIGTERM, _interrupt_once)
+    interrupt_once_on_stop()
     stop_with_parent()
     try:
         results_q.put((index, True, worker(*args, progress_q.put)))
@@ -156,8 +142,10 @@ def run_trials(
     frozen: np.ndarray | None = None,
     progress: Callable[[int], None] | None = None,
     on_result: Callable[[int, TrainResult], None] | None = None,
+    cluster: str | None = None,
 ) -> list[TrainResult]:
-    """Train every config (one trial each); results in input order. ``on_result`` sees each as it ends."""
+    """Train every config (one trial each); results in input order. ``on_result`` sees each as it ends.
+    With ``cluster`` (a Dask scheduler's address) each trial is one task there."""
     notify = progress or (lambda n: None)
     results: dict[int, TrainResult] = {}
 
@@ -166,7 +154,12 @@ def run_trials(
         if on_result is not None:
             on_result(index, result)
 
-    if procs <= 1 or len(cfgs) == 1:
+    if cluster is not None:
+        from ..cluster import Task, cluster_map
+
+        cluster_map(cluster, [Task(_worker, (k, cfg, theta0, frozen)) for k, cfg in enumerate(cfgs)],
+                    progress=notify, on_result=lambda k, res, files: finished(*res))
+    elif procs <= 1 or len(cfgs) == 1:
         for k, cfg in enumerate(cfgs):
             finished(k, train(cfg, theta0=theta0, frozen=frozen, progress=notify))
     else:

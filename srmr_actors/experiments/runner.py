@@ -31,6 +31,7 @@ import numpy as np
 
 from ..actors.launcher import learn_over_zenoh, resumable_episodes
 from ..actors.metrics import read_metrics
+from ..cluster.bundle import unpack
 from ..config import RunConfig, same_setup
 from ..engine.blocks import train
 from ..engine.evaluate import Evaluation, evaluate_policy
@@ -313,9 +314,12 @@ def wall_time(out: str | Path) -> float:
 
 
 def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[int], None] | None = None,
-                   on_trial: Callable[[TrialRecord], None] | None = None, actor_trials: int = 1) -> list[TrialRecord]:
+                   on_trial: Callable[[TrialRecord], None] | None = None, actor_trials: int = 1,
+                   cluster: str | None = None) -> list[TrialRecord]:
     """Run the plan's pending trials, ``procs`` processes at a time (default: one per core), then its
-    actor trials, ``actor_trials`` at a time (each a world and module processes of its own).
+    actor trials, ``actor_trials`` at a time (each a world and module processes of its own). With
+    ``cluster`` (a Dask scheduler's address) every pending trial is instead one task there, and the
+    records land here as the trials end.
 
     Every trial writes its own files as it finishes, so an interrupted run loses only the trials
     under way; the session (its wall time) is recorded in ``sessions.json`` even then."""
@@ -353,6 +357,9 @@ def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[
 
     try:
         session(running=True)
+        if cluster is not None:
+            _on_cluster(cluster, plan.pending, out, progress=notify, on_result=done)
+            return finished
         if procs == 1:
             for t in pending:
                 done(run_trial(t, out, progress=notify))
@@ -366,6 +373,24 @@ def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[
     finally:
         session(running=False)
     return finished
+
+
+def _on_cluster(address: str, trials: list[Trial], out: Path, *, progress: Callable[[int], None],
+                on_result: Callable[[TrialRecord], None]) -> None:
+    """Each trial as one task at ``address``, run in a directory of the worker's as it would be here
+    (an actor trial from the run directory it left here, if cut short); its files come back here,
+    the record last, as at home."""
+    from ..cluster import Task, cluster_map
+
+    def landed(k: int, record: TrialRecord, files: dict) -> None:
+        path = _record_path(out, trials[k]).relative_to(out).as_posix()
+        unpack({name: data for name, data in files.items() if name != path}, out)
+        write_atomic(out / path, files[path])
+        on_result(record)
+
+    tasks = [Task.resumable(_worker, (t, "."), out, _run_dir(Path(""), t).as_posix()) if _on_actors(t)
+             else Task(_worker, (t, ".")) for t in trials]
+    cluster_map(address, tasks, progress=progress, on_result=landed)
 
 
 def _processor() -> str:
