@@ -96,6 +96,8 @@ def cluster_map(address: str, tasks: Sequence[Task], *, progress: Callable[[int]
     A task's error stops the others and reaches the caller as RuntimeError (one line); so does
     Ctrl-C, as KeyboardInterrupt. Either way the trials still under way are cancelled, and their
     checkpoints so far are in their ``home``."""
+    if not tasks:
+        return
     from distributed import Variable
 
     client = _connect(address)

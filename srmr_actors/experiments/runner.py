@@ -3,7 +3,7 @@
 Layout of an experiment's directory::
 
     experiment.json           what was asked: experiment, scale, trials, base config, conditions
-    sessions.json             one entry per invocation that ran trials: start, wall time, procs, trials run
+    sessions.json             one entry per invocation that ran trials: start, wall time, procs or cluster, trials run
     <condition>/trial-007.npz the learned policy (written first)
     <condition>/trial-007.json the trial's record (written last, atomically: its presence means finished)
     <condition>/trial-007.T500.json   a re-test of the stored policy at another horizon (``retest``)
@@ -343,7 +343,7 @@ def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[
             return
         sessions = _sessions(out)[:slot]
         sessions.append({"started": started.isoformat(timespec="seconds"),
-                         "elapsed_s": round(time.perf_counter() - clock, 1), "procs": procs,
+                         "elapsed_s": round(time.perf_counter() - clock, 1), "procs": procs, "cluster": cluster,
                          "actor_trials": actor_trials, "trials_run": len(finished),
                          "trials_pending_at_start": n_pending, "running": running,
                          "cpu_count": os.cpu_count(), "machine": platform.platform(), "processor": _processor()})
