@@ -1,8 +1,10 @@
 """Shared test helpers."""
 
 import signal
+from collections.abc import Iterator
 
 import pytest
+from netns import Lab, lab_or_skip
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -13,3 +15,13 @@ def _ctrl_c_reaches_the_processes_tests_start():
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     yield
+
+
+@pytest.fixture
+def lab() -> Iterator[Lab]:
+    """Hosts for one test (Linux network namespaces), removed after it; a skip saying why without root."""
+    lab = lab_or_skip()
+    try:
+        yield lab
+    finally:
+        lab.close()

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from netns import Lab, lab_or_skip
+from netns import Lab
 from processes import in_group
 
 from srmr_actors.actors.launcher import resumable_episodes
@@ -138,15 +138,6 @@ def _records(out: Path, keys: set[str]) -> dict[str, tuple[dict, dict]]:
             found[key] = ({k: v for k, v in record.items() if k not in UNCOMPARED},
                           {name: policy[name] for name in policy.files})
     return found
-
-
-@pytest.fixture
-def lab() -> Iterator[Lab]:
-    lab = lab_or_skip()
-    try:
-        yield lab
-    finally:
-        lab.close()
 
 
 def test_an_experiment_on_a_cluster_of_namespaced_hosts_lands_what_a_local_run_writes(lab, tmp_path):

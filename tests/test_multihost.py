@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from netns import Lab, lab_or_skip
+from netns import Lab
 
 from srmr_actors.config import RunConfig
 from srmr_actors.engine.blocks import train
@@ -45,15 +45,6 @@ def _config_flags(cfg: RunConfig) -> list[str]:
             "--learner", cfg.learner, "--agreement", cfg.agreement, "--rounds", str(cfg.rounds),
             "--seed", str(cfg.seed), "--alpha", str(cfg.alpha), "--activation", cfg.activation,
             "--mode", cfg.mode]
-
-
-@pytest.fixture
-def lab() -> Iterator[Lab]:
-    lab = lab_or_skip()
-    try:
-        yield lab
-    finally:
-        lab.close()
 
 
 @pytest.fixture(scope="module")

@@ -164,3 +164,11 @@ def test_a_cluster_address_that_reaches_no_scheduler_is_one_line(tmp_path, comma
     out = tmp_path / "r"
     args = ["experiment", "stuck-table", "--scale", "tiny"] if command == "experiment" else ["learn", *TINY, "--trials", "2"]
     assert said in refused(srmr(*args, "--cluster", address, "--out", str(out)), out)
+
+
+@pytest.mark.parametrize("args", [["learn", *TINY, "--trials", "2", "--procs", "2"],
+                                  ["experiment", "stuck-table", "--scale", "tiny", "--actor-trials", "2"]])
+def test_local_process_counts_beside_a_cluster_are_refused(tmp_path, args):
+    out = tmp_path / "r"
+    assert "with --cluster the workers' threads decide" in refused(
+        srmr(*args, "--cluster", "tcp://127.0.0.1:1", "--out", str(out)), out)

@@ -34,6 +34,9 @@ def experiment(name: str, *, scale: str = "quick", trials: int | None = None, ou
     if cluster is not None:
         from srmr_actors.cluster import check_cluster
 
+        if procs is not None or actor_trials != 1:
+            raise ValueError("--procs and --actor-trials share out this machine's cores; with --cluster the "
+                             "workers' threads decide how many trials run at once")
         check_cluster(cluster)
     out = out or f"results/experiments/{name}-{scale}"
     plan = plan_experiment(name, out=out, scale=scale, trials=trials, seed=seed, alpha=alpha)

@@ -90,6 +90,9 @@ def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int
     if cluster is not None:
         from srmr_actors.cluster import check_cluster
 
+        if procs is not None:
+            raise ValueError("--procs shares out this machine's cores; with --cluster the workers' threads "
+                             "decide how many trials run at once")
         check_cluster(cluster)
         if resume:
             raise ValueError("--resume goes on here from a checkpoint; a trial on --cluster keeps none")
