@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from netns import Lab
 from processes import in_group
 
 from srmr_actors.actors.launcher import resumable_episodes

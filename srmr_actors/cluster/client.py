@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import queue
 import socket
 import time
@@ -55,7 +56,8 @@ def check_cluster(address: str) -> None:
         try:
             socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_S).close()
         except ValueError:
-            raise ValueError(f"--cluster {address!r}: the address needs a port, e.g. {scheme}://{rest}:8786") from None
+            raise ValueError(f"--cluster {address!r}: the address needs a port, "
+                             f"e.g. {scheme}://{rest}:8786") from None
         except OSError as exc:
             raise ValueError(f"--cluster {address}: nothing answers there ({exc.strerror or exc})") from None
 
@@ -78,7 +80,8 @@ def _check_workers(client, address: str) -> None:
     try:
         client.wait_for_workers(1, timeout=WORKERS_S)
     except TimeoutError:
-        raise ValueError(f"--cluster {address}: the scheduler has no worker after {WORKERS_S:.0f} s") from None
+        raise ValueError(f"--cluster {address}: the scheduler has no worker after "
+                         f"{WORKERS_S:.0f} s") from None
     ours = code_version()
     other = {w: v for w, v in client.run(code_version).items() if v != ours}
     if other:
@@ -98,9 +101,28 @@ def cluster_map(address: str, tasks: Sequence[Task], *, progress: Callable[[int]
     checkpoints so far are in their ``home``."""
     if not tasks:
         return
+    import distributed  # its logging is set up on import
+
+    handlers = logging.getLogger("distributed").handlers
+    levels = [h.level for h in handlers]
+    for h in handlers:  # its errors reach the user as our one line, not as its tracebacks
+        h.setLevel(logging.CRITICAL + 1)
+    try:
+        client = _connect(address)
+        try:
+            _run_all(client, address, tasks, progress, on_result)
+        finally:
+            client.close(timeout=10)
+    finally:
+        for h, level in zip(handlers, levels):
+            h.setLevel(level)
+    del distributed
+
+
+def _run_all(client, address: str, tasks: Sequence[Task], progress: Callable[[int], None],
+             on_result: Callable[[int, object, Bundle], None]) -> None:
     from distributed import Variable
 
-    client = _connect(address)
     topic = f"srmr-{uuid.uuid4().hex[:12]}"
     events: queue.SimpleQueue = queue.SimpleQueue()
     futures = {}
@@ -117,6 +139,9 @@ def cluster_map(address: str, tasks: Sequence[Task], *, progress: Callable[[int]
             _pass_on(events, tasks, variables, counted, progress)
             for k in [k for k, f in futures.items() if f.done()]:
                 future = futures.pop(k)
+                if client.status != "running" or future.status == "cancelled":
+                    raise RuntimeError(f"--cluster {address}: the scheduler went away; the trials finished "
+                                       f"so far are kept, and the same command goes on from them")
                 if future.status != "finished":
                     raise RuntimeError(f"trial {k} on the cluster: {_one_line(future.exception())}")
                 value, files, sitting, episodes = future.result()
@@ -133,7 +158,6 @@ def cluster_map(address: str, tasks: Sequence[Task], *, progress: Callable[[int]
                 v.delete()
         except Exception:  # the scheduler is gone: nothing left to tidy there
             pass
-        client.close(timeout=10)
 
 
 def _run_task(*args):

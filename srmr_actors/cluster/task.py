@@ -32,7 +32,8 @@ PROGRESS_EVERY_S = 0.5
 
 def _stamp(root: Path, watch: str) -> tuple:
     """What changes when a new checkpoint lands under ``watch``: names and sizes of its checkpoints."""
-    return tuple(sorted((p.name, p.stat().st_size) for p in (root / watch).glob("checkpoints/*") if p.is_file()))
+    found = (root / watch).glob("checkpoints/*")
+    return tuple(sorted((p.name, p.stat().st_size) for p in found if p.is_file()))
 
 
 def _cancelled() -> bool:
@@ -44,7 +45,8 @@ def _cancelled() -> bool:
     return ts is None or ts.state in ("cancelled", "released", "forgotten")
 
 
-def run_task(topic: str, index: int, fn: Callable, args: tuple, watch: str | None) -> tuple[object, dict, str, int]:
+def run_task(topic: str, index: int, fn: Callable, args: tuple,
+             watch: str | None) -> tuple[object, dict, str, int]:
     """Run ``fn(*args, progress)`` in a child process; return its value, the files it wrote, and
     this sitting's name and episode count (the client adds what its events have not yet said)."""
     from distributed import Variable, get_worker
@@ -85,7 +87,8 @@ def run_task(topic: str, index: int, fn: Callable, args: tuple, watch: str | Non
                 child.kill()
                 child.wait(5)
         if child.returncode != 0 or not (root / RESULT).is_file():
-            raise RuntimeError(f"trial {index} on worker {worker.address} ended with exit code {child.returncode}")
+            raise RuntimeError(f"trial {index} on worker {worker.address} ended with exit code "
+                               f"{child.returncode}")
         ok, value = pickle.loads((root / RESULT).read_bytes())
         (root / RESULT).unlink()
         if not ok:
