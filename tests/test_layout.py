@@ -5,6 +5,8 @@ itself through others. Read from the source, every import counted (inside functi
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,3 +133,12 @@ def test_srmr_actors_keeps_only_shared_modules_at_its_top() -> None:
     assert len(top) <= SHARED_MODULES_AT_MOST, top
     packages = {p.name for p in (ROOT / "srmr_actors").iterdir() if (p / "__init__.py").exists()}
     assert {f"srmr_actors.{p}" for p in packages} == {p for floor in FLOORS[2:] for p in floor if "." in p}
+
+
+def test_nothing_imports_the_cluster_engine_until_a_cluster_is_asked_for() -> None:
+    # the cluster extra is optional: an experiment, a learn and the command line must not need it
+    code = ("import sys, tools.cli, srmr, srmr_actors.experiments.runner, srmr_actors.engine.trials, "
+            "srmr_actors.cluster; tools.cli.build_parser(); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('distributed', 'dask')))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "[]", done.stdout + done.stderr
