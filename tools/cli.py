@@ -26,7 +26,8 @@ def _learn(args: argparse.Namespace) -> int:
     from .learn import learn
 
     if args.resume:
-        learn(None, args.resume, resume=True, quiet=args.quiet, checkpoint_every=args.checkpoint_every)
+        learn(None, args.resume, resume=True, quiet=args.quiet, checkpoint_every=args.checkpoint_every,
+              cluster=args.cluster)
         return 0
     learn(config_from_args(args), args.out, trials=args.trials, procs=args.procs,
           init_policy=args.init_policy, freeze_init=args.freeze_init, quiet=args.quiet, force=args.force,

@@ -90,12 +90,12 @@ def learn(cfg: RunConfig | None, out: str | Path, *, trials: int = 1, procs: int
     if cluster is not None:
         from srmr_actors.cluster import check_cluster
 
+        if resume:
+            raise ValueError("--resume goes on here from a checkpoint; a trial on --cluster keeps none")
         if procs is not None:
             raise ValueError("--procs shares out this machine's cores; with --cluster the workers' threads "
                              "decide how many trials run at once")
         check_cluster(cluster)
-        if resume:
-            raise ValueError("--resume goes on here from a checkpoint; a trial on --cluster keeps none")
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint-every {checkpoint_every}: need a whole number of episodes >= 1")
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
