@@ -1,4 +1,4 @@
-"""Experiments on a Dask distributed cluster (docs/DESIGN.md §10): real schedulers and workers.
+"""Experiments on a Dask distributed cluster (docs/DESIGN.md §7): real schedulers and workers.
 
 Each trial runs on a worker in a directory of its own, so its records must land here as a local
 run writes them (in-process trials bit for bit); a worker killed mid-trial must not stop the
