@@ -168,7 +168,10 @@ def test_an_experiment_on_a_cluster_of_namespaced_hosts_lands_what_a_local_run_w
     zenoh = json.loads((out / "zenoh-async" / "trial-000.json").read_text())
     [zenoh_trial] = [t for t in plan.trials if t.condition.key == "zenoh-async"]
     assert zenoh["config"]["episodes"] == zenoh_trial.config.episodes and zenoh["test_runs"] == 10
-    assert (out / "zenoh-async" / "trial-000-run" / "metrics.csv").is_file() and (out / "report.md").is_file()
+    assert (out / "zenoh-async" / "trial-000-run" / "metrics.csv").is_file()
+    session = json.loads((out / "sessions.json").read_text())[-1]
+    assert session["cluster"] == scheduler and session["procs"] is None and session["trials_run"] == 10
+    assert f"Wall time on the Dask cluster at {scheduler}" in (out / "report.md").read_text()
     for k in range(2):
         with np.load(tmp_path / "learn" / "trials" / f"trial-{k:03d}" / "policy.npz") as policy:
             theta = policy["theta"]

@@ -343,7 +343,7 @@ def run_experiment(plan: Plan, *, procs: int | None = None, progress: Callable[[
             return
         sessions = _sessions(out)[:slot]
         sessions.append({"started": started.isoformat(timespec="seconds"),
-                         "elapsed_s": round(time.perf_counter() - clock, 1), "procs": procs, "cluster": cluster,
+                         "elapsed_s": round(time.perf_counter() - clock, 1), "procs": None if cluster else procs, "cluster": cluster,
                          "actor_trials": actor_trials, "trials_run": len(finished),
                          "trials_pending_at_start": n_pending, "running": running,
                          "cpu_count": os.cpu_count(), "machine": platform.platform(), "processor": _processor()})
@@ -454,10 +454,12 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
     starts = [e - timedelta(seconds=r.wall_time_s) for e, r in zip(ends, recs)]
     first, last = min(starts), max(ends)
     # the machines the sessions ran on (a run may span several); none recorded: not this one's
+    local = [x for x in sessions if not x.get("cluster")]
+    clusters = sorted({x["cluster"] for x in sessions if x.get("cluster")})
     machines = sorted({f"{x.get('cpu_count', '?')} cores, {x.get('processor') or 'unknown processor'}"
-                       for x in sessions})
+                       for x in local}) + [f"the Dask cluster at {c}" for c in clusters]
     where = f"on {'; '.join(machines)}" if machines else "(machine not recorded)"
-    procs = ", ".join(str(p) for p in sorted({x.get("procs") for x in sessions})) or "?"
+    procs = ", ".join(str(p) for p in sorted({x.get("procs") for x in local if x.get("procs")})) or "?"
     notes = []
     killed = sum(bool(x.get("running")) for x in sessions[:-1])  # a later session started: these were killed
     if killed:
@@ -466,6 +468,8 @@ def _timing(sessions: list[dict], records: Mapping[str, list[TrialRecord]]) -> s
         notes.append("the last is still running")
     running = f" ({'; '.join(notes)})" if notes else ""
     workers = f"{procs} process{'' if procs == '1' else 'es'}"  # "1", or the counts of several sessions: "1, 2"
+    if clusters:
+        workers = f"{workers} and the cluster's workers" if local else "the cluster's workers"
     at_once = sorted({x.get("actor_trials", 1) for x in sessions})
     if max(at_once, default=1) > 1:  # a trial's wall time is its own, under what ran beside it
         workers += f", Zenoh trials {' or '.join(map(str, at_once))} at once"
@@ -622,7 +626,8 @@ def write_report(plan: Plan) -> Report:
     write_csv(out / "curves.csv", _curve_columns(plan))
     status = {"trials_finished": n_done, "trials_planned": n_all, "conditions_complete": complete,
               "conditions": len(plan.conditions), "wall_time_s": round(wall, 1), "sessions": len(sessions),
-              "trial_time_s": round(cpu, 1), "procs": sorted({s.get("procs") for s in sessions}),
+              "trial_time_s": round(cpu, 1), "procs": sorted({s.get("procs") for s in sessions if s.get("procs")}),
+              "clusters": sorted({s["cluster"] for s in sessions if s.get("cluster")}),
               "processor": sessions[-1].get("processor", "") if sessions else "",
               "cpu_count": sessions[-1].get("cpu_count") if sessions else None}
     write_json(out / "summary.json", {"experiment": plan.experiment.name, "scale": plan.scale.name,
