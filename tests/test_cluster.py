@@ -182,7 +182,7 @@ def test_an_experiment_on_a_cluster_of_namespaced_hosts_lands_what_a_local_run_w
 def test_a_bundle_naming_a_place_outside_its_directory_writes_nothing(tmp_path):
     from srmr_actors.cluster.bundle import pack, unpack
 
-    for name in ("../escaped", "/tmp/escaped", "a/../../escaped"):
+    for name in ("../escaped", str(tmp_path / "escaped"), "a/../../escaped"):
         with pytest.raises(ValueError, match="outside its directory"):
             unpack({"fine.txt": b"x", name: b"y"}, tmp_path / "d")
         assert not (tmp_path / "d").exists() and not (tmp_path / "escaped").exists()
