@@ -22,8 +22,10 @@ def _git(*args: str) -> str | None:
 
 @functools.cache
 def code_version() -> str:
-    """``srmr 0.1.0 (git 1a2b3c4)``, ``+dirty`` when the checkout has uncommitted changes; the version alone
-    when the package is not run from a git checkout. Results carry it so that a figure can be traced to code."""
+    """``srmr 0.1.0 (git 1a2b3c4)``, ``+dirty`` when the checkout's code has uncommitted changes; the version
+    alone when the package is not run from a git checkout. Results carry it so that a figure can be traced to
+    code. Results under ``data/`` are not code: a study writing there leaves the version as it was, so that
+    processes started minutes apart from one checkout (a cluster's workers and its client) agree."""
     try:
         version = f"srmr {metadata.version('srmr')}"
     except metadata.PackageNotFoundError:
@@ -33,5 +35,5 @@ def code_version() -> str:
     commit = _git("rev-parse", "--short=10", "HEAD")
     if commit is None:
         return version
-    dirty = _git("status", "--porcelain", "--untracked-files=no")
+    dirty = _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)data")
     return f"{version} (git {commit}{'+dirty' if dirty else ''})"

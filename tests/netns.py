@@ -13,18 +13,17 @@ from __future__ import annotations
 import itertools
 import os
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from processes import stop_groups
 
 __all__ = ["Lab", "lab_or_skip"]
 
 _COUNTER = itertools.count()
 _SUBNET = "10.213.0"
-_STOP_S = 10.0
 
 
 def _ip(*args: str) -> None:
@@ -85,26 +84,11 @@ class Lab:
     def close(self) -> None:
         """Stop every process (SIGTERM, then SIGKILL after a bound) and delete every namespace."""
         try:
-            for proc in self.procs:
-                _signal_group(proc, signal.SIGTERM)
-            for proc in self.procs:
-                try:
-                    proc.wait(_STOP_S)
-                except subprocess.TimeoutExpired:
-                    _signal_group(proc, signal.SIGKILL)
-                    proc.wait(_STOP_S)
+            stop_groups(self.procs)
         finally:
             for ns in reversed(self._namespaces):
                 subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
             self._namespaces.clear()
-
-
-def _signal_group(proc: subprocess.Popen, sig: int) -> None:
-    """Signal the process and its children (its own session), unless they are gone already."""
-    try:
-        os.killpg(proc.pid, sig)
-    except ProcessLookupError:
-        pass
 
 
 def lab_or_skip() -> Lab:

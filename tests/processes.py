@@ -1,7 +1,11 @@
-"""Which processes are still alive (zombies waiting for a reaper do not count), for tests that stop runs."""
+"""Which processes are still alive (zombies waiting for a reaper do not count), and stopping them, for tests
+that start runs."""
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
 import time
 from pathlib import Path
 
@@ -32,3 +36,23 @@ def wait_gone(find, timeout: float) -> list[int]:
     while (left := find()) and time.monotonic() < deadline:
         time.sleep(0.2)
     return left
+
+
+def stop_groups(procs: list[subprocess.Popen], bound_s: float = 10.0) -> None:
+    """Stop each process and its children (each its own session): SIGTERM, then SIGKILL after ``bound_s``."""
+    for proc in procs:
+        _signal_group(proc, signal.SIGTERM)
+    for proc in procs:
+        try:
+            proc.wait(bound_s)
+        except subprocess.TimeoutExpired:
+            _signal_group(proc, signal.SIGKILL)
+            proc.wait(bound_s)
+
+
+def _signal_group(proc: subprocess.Popen, sig: int) -> None:
+    """Signal the process's group, unless it is gone already."""
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:
+        pass

@@ -6,6 +6,7 @@ experiment, and its trial must go on from the checkpoint it shipped, not from ep
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from processes import in_group
+from processes import in_group, stop_groups
 
 from srmr_actors.actors.launcher import resumable_episodes
 from srmr_actors.config import RunConfig
@@ -43,39 +44,34 @@ def _python(args: list[str], log: Path, cwd: Path) -> subprocess.Popen:
                                 start_new_session=True)
 
 
-def _stop(procs: list[subprocess.Popen]) -> None:
-    for proc in procs:
-        try:
-            os.killpg(proc.pid, signal.SIGTERM)
-        except ProcessLookupError:
-            pass
-    for proc in procs:
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
-
-
-@pytest.fixture
-def local_cluster(tmp_path) -> Iterator[tuple[str, list[subprocess.Popen]]]:
-    """A scheduler on 127.0.0.1 and two one-thread workers, each started from a directory of its own."""
+@contextlib.contextmanager
+def _cluster(home: Path, workers: list[list[str]]) -> Iterator[tuple[str, list[subprocess.Popen]]]:
+    """A scheduler on 127.0.0.1 and one-thread workers (each given its extra arguments), each started from a
+    directory of its own under ``home``."""
     procs: list[subprocess.Popen] = []
-    file = tmp_path / "scheduler.json"
+    file = home / "scheduler.json"
     try:
         procs.append(_python(["-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
-                              "--no-dashboard", "--scheduler-file", str(file)], tmp_path / "scheduler.log", tmp_path))
+                              "--no-dashboard", "--scheduler-file", str(file)], home / "scheduler.log", home))
         deadline = time.monotonic() + 60
         while not file.is_file() and time.monotonic() < deadline:
             time.sleep(0.2)
         address = json.loads(file.read_text())["address"]
-        for name in ("w1", "w2"):
-            (tmp_path / name).mkdir()
+        for k, extra in enumerate(workers):
+            name = f"w{k + 1}"
+            (home / name).mkdir()
             procs.append(_python(["-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-dashboard",
-                                  "--local-directory", str(tmp_path / name)], tmp_path / f"{name}.log", tmp_path / name))
+                                  "--local-directory", str(home / name), *extra], home / f"{name}.log", home / name))
         yield address, procs[1:]
     finally:
-        _stop(procs)
+        stop_groups(procs)
+
+
+@pytest.fixture
+def local_cluster(tmp_path) -> Iterator[tuple[str, list[subprocess.Popen]]]:
+    """Two workers."""
+    with _cluster(tmp_path, [[], []]) as cluster:
+        yield cluster
 
 
 def _running_the_trial(workers: list[subprocess.Popen]) -> subprocess.Popen | None:
@@ -188,3 +184,18 @@ def test_a_bundle_naming_a_place_outside_its_directory_writes_nothing(tmp_path):
         assert not (tmp_path / "d").exists() and not (tmp_path / "escaped").exists()
     unpack({"a/b.txt": b"x", "c.txt": b"y"}, tmp_path / "d")
     assert pack(tmp_path / "d") == {"a/b.txt": b"x", "c.txt": b"y"}
+
+
+def test_workers_that_run_other_code_are_refused_before_anything_is_written(tmp_path):
+    """A record names the code that produced it, so a worker of another version must stop the command before
+    the experiment's directory exists."""
+    other = tmp_path / "other_version.py"
+    other.write_text("import srmr_actors.provenance as p\np.code_version = lambda: 'srmr 0.0.0 (git 0000000000)'\n")
+    with _cluster(tmp_path, [["--preload", str(other)]]) as (address, _):
+        done = subprocess.run([sys.executable, "-m", "tools.cli", "experiment", "stuck-table", "--scale", "tiny",
+                               "--cluster", address, "--out", str(tmp_path / "st")],
+                              capture_output=True, text=True, cwd=ROOT, timeout=180)
+    assert done.returncode != 0
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "runs srmr 0.0.0 (git 0000000000)" in lines[0], done.stderr
+    assert not (tmp_path / "st").exists()

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import socket
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,7 +44,19 @@ class Task:
 
 
 def check_cluster(address: str) -> None:
-    """Refuse, before anything runs, an address that names no scheduler or a machine without Dask."""
+    """Refuse, before anything is written, an address that names no scheduler, a machine without Dask, a
+    cluster without workers, or workers that run other code than this command."""
+    _check_address(address)
+    with _quiet():
+        client = _connect(address)
+        try:
+            _check_workers(client, address)
+        finally:
+            client.close(timeout=10)
+
+
+def _check_address(address: str) -> None:
+    """An address of a known scheme and with a port, where something listens; Dask installed."""
     scheme, _, rest = address.partition("://")
     if not rest or scheme not in ("tcp", "tls", "inproc", "ucx", "ws", "wss"):
         raise ValueError(f"--cluster {address!r}: give the Dask scheduler's address, e.g. tcp://scheduler:8786")
@@ -62,10 +75,25 @@ def check_cluster(address: str) -> None:
             raise ValueError(f"--cluster {address}: nothing answers there ({exc.strerror or exc})") from None
 
 
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Dask's own logged errors held back: they reach the user as our one line, not as its tracebacks."""
+    import distributed  # noqa: F401  (its logging is set up on import)
+
+    handlers = logging.getLogger("distributed").handlers
+    levels = [h.level for h in handlers]
+    for h in handlers:
+        h.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for h, level in zip(handlers, levels):
+            h.setLevel(level)
+
+
 def _connect(address: str):
     from distributed import Client
 
-    check_cluster(address)
     try:
         return Client(address, timeout=CONNECT_S, set_as_default=False)
     except (OSError, TimeoutError) as exc:
@@ -101,22 +129,13 @@ def cluster_map(address: str, tasks: Sequence[Task], *, progress: Callable[[int]
     checkpoints so far are in their ``home``."""
     if not tasks:
         return
-    import distributed  # its logging is set up on import
-
-    handlers = logging.getLogger("distributed").handlers
-    levels = [h.level for h in handlers]
-    for h in handlers:  # its errors reach the user as our one line, not as its tracebacks
-        h.setLevel(logging.CRITICAL + 1)
-    try:
+    _check_address(address)
+    with _quiet():
         client = _connect(address)
         try:
             _run_all(client, address, tasks, progress, on_result)
         finally:
             client.close(timeout=10)
-    finally:
-        for h, level in zip(handlers, levels):
-            h.setLevel(level)
-    del distributed
 
 
 def _run_all(client, address: str, tasks: Sequence[Task], progress: Callable[[int], None],
