@@ -163,12 +163,22 @@ def test_compare_names_the_settings_that_differ_and_the_window_it_averaged(tmp_p
     assert ab.splitlines()[:3] == ["settings that differ (seeds aside): alpha",  # not the seeds: the table has them
                                    f"  {tmp_path / 'a'}: alpha=0.002", f"  {tmp_path / 'b'}: alpha=0.01"]
     assert "reward over the last 200 episodes" in ab and "1000" not in ab  # 200-episode runs: the last 200
-    assert legends[0] == [f"{tmp_path / 'a'}: alpha=0.002", f"{tmp_path / 'b'}: alpha=0.01"]
+    assert legends[0] == ["a: alpha=0.002", "b: alpha=0.01"]  # the folders both sit in left out
     assert ac.splitlines()[0] == "settings that differ (seeds aside): episodes, learner, theta_rounds"
     assert "the last E episodes (E: at most 100, on each row)" in ac
     rows = {line.split()[0]: line for line in ac.splitlines() if line.startswith(str(tmp_path))}
     assert rows[str(tmp_path / "a")].endswith(f"{np.mean(np.arange(100, 200) % 7.0):+.3f} (E = 100)")
     assert rows[str(tmp_path / "c")].endswith(f"{np.mean(np.arange(50) % 7.0):+.3f} (E = 50)")
+    gathered = tmp_path / "ab" / "trials"  # runs gathered as trials, with no config of their own: theirs
+    gathered.mkdir(parents=True)
+    for k, name in enumerate("ab"):
+        (gathered / f"trial-00{k}").symlink_to(tmp_path / name)
+    compare([tmp_path / "ab", tmp_path / "c"], tmp_path / "abc.png")
+    abc = capsys.readouterr().out
+    assert abc.splitlines()[:2] == ["settings that differ (seeds aside): alpha, episodes, learner, theta_rounds",
+                                    f"  {tmp_path / 'ab'}: alpha=varies, episodes=200, learner=agree-all, theta_rounds=1"]
+    rows = {line.split()[0]: line.split() for line in abc.splitlines() if line.startswith(str(tmp_path))}
+    assert rows[str(tmp_path / "ab")][1:7] == ["agree-all", "5x3", "sequential", "2", "200", "1,2"]
 
 
 def test_learn_run_world_modules_and_the_api_share_every_default_and_its_help():

@@ -83,7 +83,7 @@ def read_curves(path: str | Path, label: str | None = None) -> Curves:
     runs = [_rewards(f) for f in files]
     shortest = min(len(r) for r in runs)
     stored = _stored(path)
-    cfg = stored.get("config", {})
+    cfg = stored.get("config") or _common([_stored(f.parent).get("config", {}) for f in trials])
     n = len(runs)
     if not trials and (path / "summary.json").is_file():  # srmr learn --trials N, its trials/ not kept
         n = max(1, int(json.loads((path / "summary.json").read_text()).get("trials", 1)))
@@ -91,6 +91,15 @@ def read_curves(path: str | Path, label: str | None = None) -> Curves:
         or [cfg.get("seed")]
     return Curves(label or str(path), np.array([r[:shortest] for r in runs]), cfg, n,
                   tuple(x for x in seeds if x is not None))
+
+
+def _common(configs: list[dict]) -> dict:
+    """What trials gathered into one directory (no config of its own) share, a setting they do not share
+    as ``varies``; the seed aside."""
+    if not configs:
+        return {}
+    names = dict.fromkeys(name for cfg in configs for name in cfg if name != "seed")
+    return {n: configs[0].get(n) if all(c.get(n) == configs[0].get(n) for c in configs) else "varies" for n in names}
 
 
 def _completed(config: dict) -> dict:
@@ -109,12 +118,22 @@ def differing_settings(curves: list[Curves]) -> list[str]:
     return [n for n in names if len({json.dumps(cfg.get(n), sort_keys=True) for cfg in configs}) > 1]
 
 
+def _short_labels(labels: list[str]) -> dict[str, str]:
+    """Each directory without the folders every one of them sits in: what tells them apart in a legend."""
+    parts = [Path(x).parts for x in labels]
+    common = 0
+    while len(parts) > 1 and all(len(p) > common + 1 and p[common] == parts[0][common] for p in parts):
+        common += 1
+    return {x: str(Path(*p[common:])) for x, p in zip(labels, parts)}
+
+
 def _setting(value: object) -> str:
     if isinstance(value, str) and "\n" in value:
         return "ascii"
     if value in ("", None):
         return "-" if value == "" else "?"
-    return f"{value:g}" if isinstance(value, float) else str(value)
+    text = f"{value:g}" if isinstance(value, float) else str(value)
+    return text if len(text) <= 32 else f"{text[:20]}…{text[-10:]}"  # a measured distribution: its ends
 
 
 def _settings_text(c: Curves, names: list[str]) -> str:
@@ -145,7 +164,8 @@ def compare(dirs: list[str | Path], out: str | Path, *, last: int = 1000, window
     if len(set(labels)) < len(labels):
         raise ValueError(f"results directories given twice: {sorted({x for x in labels if labels.count(x) > 1})}")
     differ = differing_settings(curves) if len(curves) > 1 else []
-    legend = {c.label: f"{c.label}: {_settings_text(c, differ)}" if differ else c.label for c in curves}
+    short = _short_labels(labels)
+    legend = {c.label: f"{short[c.label]}: {_settings_text(c, differ)}" if differ else short[c.label] for c in curves}
     plot_curves(out, {legend[c.label]: c.rewards for c in curves}, window=window,
                 title="srmr compare: learning curves",
                 counts={legend[c.label]: f"mean of n={c.trials}" for c in curves if c.mean_only})

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 import shutil
+import textwrap
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -102,9 +104,17 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, title=f"curves: {smoothing}", title_fontsize=8)
+    handles, labels = ax.get_legend_handles_labels()
+    labels = [textwrap.fill(x, 90, subsequent_indent="  ") for x in labels]
+    if max(len(x) for x in labels) > 60:  # long labels under the axes, where they hide no curve
+        ax.legend(handles, labels, fontsize=7, title=f"curves: {smoothing}", title_fontsize=8,
+                  loc="upper left", bbox_to_anchor=(0.0, -0.14), frameon=False)
+    else:
+        ax.legend(handles, labels, fontsize=8, title=f"curves: {smoothing}", title_fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    with warnings.catch_warnings():  # "loc='best' can be slow" with long curves: a second, not the user's concern
+        warnings.filterwarnings("ignore", message="Creating legend with loc")
+        fig.savefig(buf, format="png", bbox_inches="tight")
     plt.close(fig)
     return write_atomic(path, buf.getvalue())
