@@ -96,10 +96,9 @@ def read_curves(path: str | Path, label: str | None = None) -> Curves:
 def _common(configs: list[dict]) -> dict:
     """What trials gathered into one directory (no config of its own) share, a setting they do not share
     as ``varies``; the seed aside."""
-    if not configs:
-        return {}
+    differ = set(_differing(configs))
     names = dict.fromkeys(name for cfg in configs for name in cfg if name != "seed")
-    return {n: configs[0].get(n) if all(c.get(n) == configs[0].get(n) for c in configs) else "varies" for n in names}
+    return {n: "varies" if n in differ else configs[0].get(n) for n in names}
 
 
 def _completed(config: dict) -> dict:
@@ -113,7 +112,11 @@ def _completed(config: dict) -> dict:
 def differing_settings(curves: list[Curves]) -> list[str]:
     """The config settings whose values are not the same in every directory, seeds aside (the table
     shows those), in the config's order."""
-    configs = [_completed(c.config) for c in curves]
+    return _differing([_completed(c.config) for c in curves])
+
+
+def _differing(configs: list[dict]) -> list[str]:
+    """The settings (seed aside) whose values are not the same in every config, in the configs' order."""
     names = dict.fromkeys(name for cfg in configs for name in cfg if name != "seed")
     return [n for n in names if len({json.dumps(cfg.get(n), sort_keys=True) for cfg in configs}) > 1]
 
