@@ -552,3 +552,21 @@ def test_the_async_study_pairs_each_condition_with_its_synchronous_control(tmp_p
     assert " at n = 2" in rows["agree-all, delay exp:5ms, loss 30%, staleness 2"]
     assert any(f.name == "async-study" for f in report.figures)
     assert (tmp_path / "async-study.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_async_study_contrasts_average_per_seed_and_pair_only_complete_seeds():
+    """A factor's contrast is the per-seed mean over its conditions minus the other side's: a seed
+    missing one condition of either side is left out, and the difference is what was put in."""
+    from srmr_actors.experiments.async_study import CONTRASTS, contrasts
+
+    keys = {k for _, a, b in CONTRASTS for k in (*a, *b)}
+    final = {k: {s: 10.0 + s for s in range(4)} for k in keys}
+    for loss in (0, 10, 30):
+        final[f"all-exp20ms-loss{loss}-s2"] = {s: 10.0 + s + 0.5 * (s + loss / 10) for s in range(4)}
+    del final["all-exp1ms-loss10-s2"][3]
+    got = contrasts(final)
+    d = got["agree-all: delay exp:20ms − exp:1ms, over loss 0, 10, 30 %"]
+    assert d.n == 3 and abs(d.mean - (0.5 * 1 + 0.5 * 4 / 3)) < 1e-12  # seeds 0-2; loss adds 0, 0.5, 1.5
+    assert got["agree-all: delay exp:5ms − exp:1ms, over loss 0, 10, 30 %"].n == 3
+    assert got["agree-all: staleness 8 − 0, at exp:5ms, loss 0"].n == 4
+    assert got["agree-all: staleness 8 − 0, at exp:5ms, loss 0"].words().startswith("+0.00 (+0.00 to +0.00)")

@@ -9,21 +9,22 @@ the same learner with synchronous agreement on the same seeds; agree-all at dela
 runs once more with a jittered round time (0.9–1.1 ms), the negative control of the hypothesis that
 ties at one virtual instant, not asynchrony, lower that condition. For every condition: its reward over
 the last 1,000 episodes, the paired difference from its control by seed with the 95 % t-interval,
-and the stuck test runs (at the training horizon, and at T = 500 once ``--retest 500`` has run).
+and the stuck test runs (at the training horizon, and at T = 500 once ``--retest 500`` has run). For
+each factor on its own (asynchrony, delay, loss, staleness): the per-seed mean over the conditions
+that have it minus the mean over those that do not, paired by seed.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-
 from ..config import RunConfig, parse_delay
 from .base import Condition, Experiment, Figure, Records, Report, Scale, Table, fmt_mean_se
 from .figures import LinePanel, lines_png
-from .intervals import mean_interval, paired
+from .intervals import Paired, mean_interval, paired
 from .summaries import stuck_stats
 
-__all__ = ["EXPERIMENT"]
+__all__ = ["CONTRASTS", "EXPERIMENT", "contrasts"]
 
 DELAYS = (("none", "0"), ("exp1ms", "exp:1ms"), ("exp5ms", "exp:5ms"), ("exp20ms", "exp:20ms"))
 LOSSES = (0.0, 0.1, 0.3)
@@ -91,7 +92,56 @@ def report(conds: Sequence[Condition], records: Records, scale: Scale, planned: 
                   tuple(rows), note="Mean ± s.e. over the finished trials; the difference is the mean over seeds of "
                   "(condition − control) with its Student-t 95 % interval; 'indistinguishable' when the interval "
                   "holds 0. The ratio's interval divides the difference's by the control's mean.")
-    return Report((table,), _figure(conds, final, scale), summary)
+    effects = contrasts(final)
+    summary["contrasts"] = {label: d.__dict__ for label, d in effects.items()}
+    effect_table = Table("async-study-contrasts", "Each factor on its own: one set of conditions minus another, "
+                         "averaged per seed over the conditions named, paired by seed",
+                         ("contrast", "n", "difference, paired by seed (95 % t)"),
+                         tuple((label, str(d.n), d.words()) for label, d in effects.items()),
+                         note="A seed counts when it has finished every condition of both sides. The delay and "
+                         "loss contrasts leave out delay none, whose loss-0 condition measures the order of "
+                         "simultaneous events (the tie-order control).")
+    return Report((table, effect_table), _figure(conds, final, scale), summary)
+
+
+def _all(delays, losses, stale: int = 2) -> list[str]:
+    return [_key("agree-all", d, loss, stale) for d in delays for loss in losses]
+
+
+def _reward(delays, losses) -> list[str]:
+    return [_key("agree-reward", d, loss, 2) for d in delays for loss in losses]
+
+
+_DELAYED = ("exp1ms", "exp5ms", "exp20ms")
+CONTRASTS = (
+    ("agree-all: asynchrony, the 9 delayed conditions at staleness 2 − synchronous", _all(_DELAYED, LOSSES),
+     [CONTROLS["agree-all"]]),
+    ("agree-all: delay exp:5ms − exp:1ms, over loss 0, 10, 30 %", _all(["exp5ms"], LOSSES), _all(["exp1ms"], LOSSES)),
+    ("agree-all: delay exp:20ms − exp:1ms, over loss 0, 10, 30 %", _all(["exp20ms"], LOSSES), _all(["exp1ms"], LOSSES)),
+    ("agree-all: loss 10 % − 0, over delay exp:1, 5, 20 ms", _all(_DELAYED, [0.1]), _all(_DELAYED, [0.0])),
+    ("agree-all: loss 30 % − 0, over delay exp:1, 5, 20 ms", _all(_DELAYED, [0.3]), _all(_DELAYED, [0.0])),
+    ("agree-all: staleness 1 − 0, at exp:5ms, loss 0", _all(["exp5ms"], [0.0], 1), _all(["exp5ms"], [0.0], 0)),
+    ("agree-all: staleness 2 − 0, at exp:5ms, loss 0", _all(["exp5ms"], [0.0], 2), _all(["exp5ms"], [0.0], 0)),
+    ("agree-all: staleness 8 − 0, at exp:5ms, loss 0", _all(["exp5ms"], [0.0], 8), _all(["exp5ms"], [0.0], 0)),
+    ("agree-reward: asynchrony, its 4 conditions − synchronous", _reward(["none", "exp5ms"], [0.0, 0.3]),
+     [CONTROLS["agree-reward"]]),
+    ("agree-reward: delay exp:5ms − none, over loss 0, 30 %", _reward(["exp5ms"], [0.0, 0.3]),
+     _reward(["none"], [0.0, 0.3])),
+    ("agree-reward: loss 30 % − 0, over delay none, exp:5ms", _reward(["none", "exp5ms"], [0.3]),
+     _reward(["none", "exp5ms"], [0.0])),
+)
+"""(label, conditions, conditions): each factor's cost, the first set's per-seed mean minus the second's."""
+
+
+def _mean_by_seed(final: dict, keys: Sequence[str]) -> dict[int, float]:
+    """Each seed that finished every condition in ``keys``: its mean final reward over them."""
+    seeds = set.intersection(*(set(final.get(k, {})) for k in keys))
+    return {s: sum(final[k][s] for k in keys) / len(keys) for s in seeds}
+
+
+def contrasts(final: dict) -> dict[str, Paired]:
+    """Each of :data:`CONTRASTS` as a paired difference by seed (``final``: condition -> seed -> reward)."""
+    return {label: paired(_mean_by_seed(final, a), _mean_by_seed(final, b)) for label, a, b in CONTRASTS}
 
 
 def _figure(conds: Sequence[Condition], final: dict, scale: Scale) -> tuple[Figure, ...]:
