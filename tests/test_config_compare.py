@@ -209,3 +209,24 @@ def test_agree_and_run_read_actor_options_from_a_config_and_flags_still_win(tmp_
         cfg, opts = config_from_args(args), options_from_args(args)
         assert (cfg.rounds, cfg.mode, opts.delay, opts.loss) == (7, "async", "exp:2ms", 0.2)
         assert opts.free_tick == 0.005  # an ActorOptions field no flag sets
+
+
+def test_compare_reads_a_zenoh_runs_shim_as_its_agreements_delay_and_loss(tmp_path, capsys):
+    """A run over Zenoh beside its twin: the shim's delay and loss are what its agreement met, so with
+    the same delay and loss only the engine and the round time (real, not a setting) differ."""
+    from srmr_actors.config import RunConfig
+    from tools.compare import compare
+    from tools.results import write_config, write_csv
+
+    (tmp_path / "zenoh").mkdir()
+    (tmp_path / "zenoh" / "config.json").write_text(json.dumps(
+        {"config": RunConfig(mode="async").to_dict(), "engine": "actors", "options": {"delay": "exp:1ms", "loss": 0.1}}))
+    (tmp_path / "twin").mkdir()
+    write_config(tmp_path / "twin", RunConfig(mode="async", agree_delay="exp:1ms", agree_loss=0.1), engine="in-process")
+    for name in ("zenoh", "twin"):
+        write_csv(tmp_path / name / "metrics.csv", {"episode": np.arange(1, 51), "reward": np.arange(50) % 5.0})
+    compare([tmp_path / "zenoh", tmp_path / "twin"], tmp_path / "zt.png")
+    assert capsys.readouterr().out.splitlines()[:3] == [
+        "settings that differ (seeds aside): round_time, engine",
+        f"  {tmp_path / 'zenoh'}: round_time=real, engine=actors",
+        f"  {tmp_path / 'twin'}: round_time=1ms, engine=in-process"]

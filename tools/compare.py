@@ -6,7 +6,8 @@ mean ± s.e. over trials of each trial's mean reward over its last episodes. A s
 directory (``srmr learn``, ``srmr run``) is one curve, n = 1. A directory that keeps only the mean
 of its N trials (their ``trials/`` left out, ``summary.json`` naming N) is that mean, without a band
 or a standard error, and says so. Above the table, and in the figure's legend, stand the settings in
-which the directories' configs differ, so that a difference of α does not read as one of engines.
+which the directories' configs differ, so that a difference of α does not read as one of engines;
+the engine is one of them, and a run over Zenoh shows its shim's delay and loss as its agreement's.
 """
 
 from __future__ import annotations
@@ -67,10 +68,26 @@ def _rewards(metrics: Path) -> np.ndarray:
         raise ValueError(f"{metrics} is damaged ({type(exc).__name__}: {exc})") from None
 
 
+REAL = "real"
+"""The round time of a run over Zenoh: what its rounds took, not a setting."""
+
+
 def _stored(directory: Path) -> dict:
-    """A run's stored config.json, or (an experiment's run over Zenoh, what it resumes from) trial.json."""
-    config = next((f for f in (directory / "config.json", directory / "trial.json") if f.is_file()), None)
-    return json.loads(config.read_text()) if config else {}
+    """A run's stored config.json, or (an experiment's run over Zenoh, what it resumes from) trial.json,
+    with its config as the run met it: the engine beside the settings, and over Zenoh the shim's delay
+    and loss as the agreement's (the config's own are the in-process engine's, unused there)."""
+    file = next((f for f in (directory / "config.json", directory / "trial.json") if f.is_file()), None)
+    if file is None:
+        return {}
+    stored = json.loads(file.read_text())
+    cfg = dict(stored.get("config") or {})
+    if file.name == "trial.json" or stored.get("engine") == "actors":
+        shim = stored.get("options") or stored  # trial.json keeps the shim's delay and loss at its top
+        cfg.update(engine="actors", agree_delay=shim.get("delay", "0"), agree_loss=shim.get("loss", 0.0),
+                   round_time=REAL)
+    elif cfg:
+        cfg["engine"] = stored.get("engine", "in-process")
+    return {**stored, "config": cfg}
 
 
 def read_curves(path: str | Path, label: str | None = None) -> Curves:
@@ -103,8 +120,9 @@ def _common(configs: list[dict]) -> dict:
 
 def _completed(config: dict) -> dict:
     """A stored config with the fields it lacks set as such runs had them (as it is, if not a RunConfig's)."""
+    extra = {k: config[k] for k in ("engine", "round_time") if k in config and (k == "engine" or config[k] == REAL)}
     try:
-        return RunConfig.from_dict(config).to_dict()
+        return {**RunConfig.from_dict({k: v for k, v in config.items() if k not in extra}).to_dict(), **extra}
     except (TypeError, ValueError):
         return config
 
