@@ -12,6 +12,7 @@ import csv
 import json
 import multiprocessing
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -335,6 +336,9 @@ def test_srmr_record_stops_on_ctrl_c_and_leaves_a_complete_file(tmp_path):
     proc = subprocess.Popen([*SRMR, "record", "--run", run, "--endpoint", endpoint, "--trace", str(path)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        ready, _, _ = select.select([proc.stdout], [], [], 60)  # a loaded machine starts it slowly
+        first = proc.stdout.readline() if ready else ""
+        assert first.startswith("recording run"), first  # subscribed: what is published now is heard
         asyncio.run(_publish_then_interrupt(endpoint, run, proc))
         stdout, err = proc.communicate(timeout=30)
     finally:

@@ -136,6 +136,21 @@ async def test_a_burst_is_handed_to_the_loop_in_one_wake(world: Bus, module: Bus
         assert [decode(r.payload, ACT, run=RUN, senders={i}).t for r in received] == list(range(50))
 
 
+async def test_one_event_wakes_a_reader_of_several_inboxes_that_pops_without_waiting(world: Bus, module: Bus) -> None:
+    """Inboxes given one ``wake`` event set it with each sample; ``pop`` takes what is queued and
+    gives None, never waiting, once an inbox is empty."""
+    wake = asyncio.Event()
+    inboxes = [world.subscribe(keys.act(RUN, i), wake=wake) for i in (0, 1)]
+    await _ready_pair(world, module, keys.act(RUN, 3))
+    assert [inbox.pop() for inbox in inboxes] == [None, None] and not wake.is_set()
+    module.publisher(keys.act(RUN, 1), src=1, run=RUN).put({"a": 4}, ep=0, t=0)
+    await asyncio.wait_for(wake.wait(), 5)
+    assert inboxes[0].pop() is None
+    rec = inboxes[1].pop()
+    assert rec is not None and decode(rec.payload, ACT, run=RUN, senders={1}).body == {"a": 4}
+    assert inboxes[1].pop() is None
+
+
 async def test_a_handler_answers_on_the_zenoh_thread_and_passes_the_rest_on(
     world: Bus, module: Bus, caplog: pytest.LogCaptureFixture
 ) -> None:

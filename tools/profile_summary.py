@@ -39,7 +39,7 @@ _ROLES = (("world", re.compile(r"world_service\.py|serve_world")),
           ("modules", re.compile(r"module_actor\.py|host_modules")))
 _PHASES = (("turn", re.compile(r"on_obs|on_turns|_answer \(|_answer_turns|on_acts?|_advance|_play \(|serve_acts|_sequential|"
                             r"_snapshot|_ask \(")),
-           ("agreement", re.compile(r"serve_agree|_agree|finish_episode|serve_rewards|_end_of_episode")))
+           ("agreement", re.compile(r"serve_modules|_take_values|_step \(|take_reward|_agree|finish_episode|_rounds|_end_of_episode")))
 
 
 def _parse(path: Path) -> list[tuple[str, list[str], int]]:

@@ -1,7 +1,9 @@
-"""Module actors over Zenoh: one asyncio task per module, several hosted by one process (docs/DESIGN.md §5).
+"""Module actors over Zenoh, several hosted by one process (docs/DESIGN.md §5).
 
 A module answers the world's observations with sampled actions, and after each episode agrees with
-its lattice neighbours before its GAPS update. Turns are answered on the zenoh thread that delivers
+its lattice neighbours before its GAPS update. Its end of an episode is a generator that yields
+what it waits for; one task per process steps every hosted module's (an asyncio task per module,
+woken per round, cost more than the rounds' maths). Turns are answered on the zenoh thread that delivers
 the observation (no hand-off to the loop: a turn costs what the wire costs plus the protocol
 step); the host's lock keeps a decision from overlapping an update or a checkpoint. What it answers and how a round mixes are the
 protocol's (:class:`~.protocol.ModuleCore`, :class:`~.protocol.Agreement`); this file only moves
@@ -18,7 +20,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from pathlib import Path
 
 import numpy as np
@@ -37,11 +39,13 @@ from ..transport.options import ActorOptions
 from ..transport.private import config_digest
 from ..transport.shim import Shim, parse_delay
 from .resume import restore_modules, save_modules_checkpoint
-from .waiting import wait_until
 
 __all__ = ["HeldValues", "ModuleActor", "ModuleHost", "JoinRefused", "host_modules"]
 
 log = logging.getLogger("srmr.modules")
+
+Wait = Callable[[], bool]
+"""What a module's end of episode waits for: a check of the agreement inbox."""
 
 
 class ModuleActor:
@@ -55,16 +59,19 @@ class ModuleActor:
         self.agree_s = 0.0
         self.history: list[tuple[float, float]] = []
         """(wall time, reward estimate) before the last episode's first agreement round and after each."""
-        self.agree_event = asyncio.Event()
-        self.waiting_for: Callable[[], bool] | None = None
-        """What this module's agreement waits for now (None: not waiting); checked per arriving value."""
+        self.job: Generator[Wait, None, None] | None = None
+        """This module's end of episode under way (:meth:`finish_episode`), stepped by its host."""
+        self.until: Wait | None = None
+        """What the job waits for now (None: nothing); the host resumes it once this holds."""
+        self.deadline = 0.0
+        """When the job goes on without it (the loop's clock): the round deadline."""
         self.nbrs: frozenset[int] = frozenset()
         """The modules whose agreement values this module mixes (its last reward's neighbours)."""
         self.act_out = bus.publisher(keys.act(run, mid), src=mid, run=run)
         self.agree_out = bus.publisher(keys.agree(run, mid), src=mid, run=run, shim=host.shim, together=True)
         self.stats_out = bus.publisher(keys.stats(run, mid), src=mid, run=run)
         self.obs_in = bus.subscribe(keys.obs(run, mid), on_thread=self._answer)
-        self.reward_in = bus.subscribe(keys.reward(run, mid))
+        self.reward_in = bus.subscribe(keys.reward(run, mid), wake=host.changed)
 
     @property
     def ep(self) -> int:
@@ -89,34 +96,34 @@ class ModuleActor:
             self.on_obs(rec)
         return True
 
-    async def serve_rewards(self) -> None:
+    def take_reward(self, rec: Received) -> None:
+        """Start the end of the episode this reward closes (a bad one is counted and dropped)."""
         host = self.host
-        async for rec in self.reward_in:
-            try:
-                m = decode(rec.payload, REWARD, run=host.opts.run, senders={WORLD}, min_ep=self.ep,
-                           max_ep=self.ep + 1, limits={"n_modules": host.n_modules})
-                host.bounds.reward(m.body)
-                host.seqs.check(rec.key, m)
-                with host.lock:
-                    agreement = self.core.agreement(m.ep, m.body)
-            except Reject as exc:
-                host.rejects.add(exc, rec.key)
-                continue
-            host.mixes(self, m.body["nbrs"])
-            await self.finish_episode(m.ep, m.body, agreement)
+        try:
+            m = decode(rec.payload, REWARD, run=host.opts.run, senders={WORLD}, min_ep=self.ep,
+                       max_ep=self.ep + 1, limits={"n_modules": host.n_modules})
+            host.bounds.reward(m.body)
+            host.seqs.check(rec.key, m)
+            with host.lock:
+                agreement = self.core.agreement(m.ep, m.body)
+        except Reject as exc:
+            host.rejects.add(exc, rec.key)
+            return
+        host.mixes(self, m.body["nbrs"])
+        self.job = self.finish_episode(m.ep, m.body, agreement)
 
-    async def finish_episode(self, ep: int, reward: dict, agreement: Agreement | None) -> None:
-        """Agree (unless local), update, report to the world's barrier."""
+    def finish_episode(self, ep: int, reward: dict, agreement: Agreement | None) -> Generator[Wait, None, None]:
+        """Agree (unless local), update, report to the world's barrier; yields what it waits for."""
         host = self.host
         t_agree = time.perf_counter()
         if agreement is not None:
-            times = await self._rounds(agreement)
+            times = yield from self._rounds(agreement)
             self.history = list(zip(times, agreement.estimates))
         with host.lock:
             r_used = self.core.update(ep, reward, agreement)
         mixing = self.core.theta_mixing(ep, reward)
         if mixing is not None:
-            await self._rounds(mixing)
+            yield from self._rounds(mixing)
             with host.lock:
                 self.core.mix(mixing)
         self.agree_s = time.perf_counter() - t_agree
@@ -130,7 +137,7 @@ class ModuleActor:
             report["acts_sent"] = float(host.acts_out.sent)
         self.stats_out.put(report, ep=ep, t=0)
 
-    async def _rounds(self, ag: Agreement | ThetaMixing) -> list[float]:
+    def _rounds(self, ag: Agreement | ThetaMixing) -> Generator[Wait, None, list[float]]:
         """The rounds: sync waits for every neighbour's round-k value (deadline: the latest it has);
         async only while some neighbour lags more than ``staleness`` rounds behind (docs/DESIGN.md §4).
         Returns the wall time before the first round and after each."""
@@ -143,11 +150,11 @@ class ModuleActor:
             seq = self.agree_out.put(body, ep=ag.episode, t=k)
             host.own_values.keep(self.agree_out.last_payload, ag.episode, k, self.mid, seq, body)
             if cfg.mode == "sync":
-                await host.wait(self, lambda: host.inbox.has_round(ag.episode, k, ag.nbrs))
+                yield lambda: host.inbox.has_round(ag.episode, k, ag.nbrs)
                 ag.take_round(host.inbox)
             else:
                 if k - cfg.staleness >= 0:
-                    await host.wait(self, lambda: host.inbox.fresh(ag.episode, ag.nbrs, k - cfg.staleness))
+                    yield lambda: host.inbox.fresh(ag.episode, ag.nbrs, k - cfg.staleness)
                 ag.take_latest(host.inbox)
             host.inbox.prune(ag.episode)
             times.append(time.time())
@@ -236,6 +243,8 @@ class ModuleHost:
         self.shim_rng = rng
         self.shim = Shim(parse_delay(opts.delay), opts.loss, rng, opts.per_link) \
             if (opts.delay != "0" or opts.loss > 0) else None
+        self.changed = asyncio.Event()
+        """Set by each reward and agreement value queued: :meth:`serve_modules` looks again."""
         self.actors = {mid: ModuleActor(mid, self) for mid in ids}
         self.cores = {mid: actor.core for mid, actor in self.actors.items()}
         self.host_id = min(ids)
@@ -247,7 +256,7 @@ class ModuleHost:
         self.mixed: set[int] = set()
         """Senders whose agreement values some hosted module mixes: only theirs are decoded."""
         self.held = HeldValues()
-        self.agree_in = bus.subscribe(keys.module_wildcard(opts.run, "agree"))
+        self.agree_in = bus.subscribe(keys.module_wildcard(opts.run, "agree"), wake=self.changed)
         self.ctl_in = bus.subscribe(keys.world_ctl(opts.run))
         self.stopped = asyncio.Event()
         self.stop_reason = ""
@@ -279,11 +288,52 @@ class ModuleHost:
             self.on_turns(rec)
         return True
 
-    async def serve_agree(self) -> None:
-        """File each value into the inbox, decoded once and only if a hosted module mixes its sender's
-        values (:meth:`mixes`), and wake the actors it completes a wait for (only those: waking every
-        module for every value costs a task switch each)."""
-        async for rec in self.agree_in:
+    async def serve_modules(self) -> None:
+        """Every hosted module's end of episode, in one task: file the values heard, start the jobs
+        of the rewards heard, resume each job whose wait is over, then sleep until the next value,
+        reward or round deadline. A job that fails stops the process, saying why."""
+        clock = asyncio.get_running_loop().time
+        while True:
+            self.changed.clear()
+            self._take_values()
+            while self._step(clock):
+                pass
+            deadlines = [a.deadline for a in self.actors.values() if a.job is not None]
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(max(0.0, min(deadlines) - clock()) if deadlines else None):
+                    await self.changed.wait()
+
+    def _step(self, clock: Callable[[], float]) -> bool:
+        """Move every module on as far as it can go now; True if one moved (a reward taken may file
+        held values another module waits for, so the caller looks again)."""
+        moved = False
+        for actor in self.actors.values():
+            while True:
+                if actor.job is None:
+                    rec = actor.reward_in.pop()
+                    if rec is None:
+                        break
+                    actor.take_reward(rec)
+                elif actor.until is not None and not actor.until() and clock() < actor.deadline:
+                    break
+                else:
+                    try:
+                        actor.until = actor.job.send(None)
+                        actor.deadline = clock() + self.opts.round_deadline
+                    except StopIteration:
+                        actor.job = actor.until = None
+                    except Exception as exc:
+                        log.exception("module %d failed at the end of episode %d", actor.mid, actor.ep)
+                        self.stop_reason = f"module {actor.mid} failed at the end of episode {actor.ep}: {exc}"
+                        self.stopped.set()
+                        raise
+                moved = True
+        return moved
+
+    def _take_values(self) -> None:
+        """File each value heard, decoded once and only if a hosted module mixes its sender's values
+        (:meth:`mixes`)."""
+        while (rec := self.agree_in.pop()) is not None:
             try:
                 _, _, src = keys.parse(rec.key)
                 if src is None or src >= self.n_modules:
@@ -294,7 +344,6 @@ class ModuleHost:
             floor = self.min_ep
             if src in self.actors or src in self.mixed:
                 self._file(src, floor, rec)
-                self._wake()
             else:
                 self.held.hold(src, floor, rec)
 
@@ -302,11 +351,8 @@ class ModuleHost:
         """``actor`` mixes these senders' values from now on: the held ones among them are filed."""
         actor.nbrs = frozenset(int(j) for j in nbrs)
         self.mixed = set().union(*(a.nbrs for a in self.actors.values()))
-        now = self.held.release(self.mixed)
-        for src, floor, rec in now:
+        for src, floor, rec in self.held.release(self.mixed):
             self._file(src, floor, rec)
-        if now:
-            self._wake()
 
     def _file(self, src: int, floor: int, rec: Received) -> None:
         """Check one value heard when this process's oldest episode was ``floor`` and add it to the
@@ -323,19 +369,6 @@ class ModuleHost:
             self.inbox.add(m.ep, src, m.t, m.body)
         except (Reject, ValueError) as exc:
             self.rejects.add(exc if isinstance(exc, Reject) else Reject("sender", str(exc)), rec.key)
-
-    def _wake(self) -> None:
-        for actor in self.actors.values():
-            if actor.waiting_for is not None and actor.waiting_for():
-                actor.agree_event.set()
-
-    async def wait(self, actor: ModuleActor, done: Callable[[], bool]) -> None:
-        """Until ``done()`` holds for the inbox, or the round deadline passes."""
-        actor.waiting_for = done
-        try:
-            await wait_until(actor.agree_event, done, self.opts.round_deadline)
-        finally:
-            actor.waiting_for = None
 
     async def serve_ctl(self) -> None:
         async for rec in self.ctl_in:
@@ -470,9 +503,7 @@ async def host_modules(cfg: RunConfig, opts: ActorOptions, ids: list[int], out: 
             try:
                 await host.wait_for_world()
                 await host.wait_for_mesh()
-                tasks = [asyncio.create_task(c) for c in (host.serve_agree(), host.serve_ctl(), host.watch_world())]
-                for actor in host.actors.values():
-                    tasks.append(asyncio.create_task(actor.serve_rewards()))
+                tasks = [asyncio.create_task(c) for c in (host.serve_modules(), host.serve_ctl(), host.watch_world())]
                 host.checkpoint()  # a process killed before its first checkpoint still leaves its policies
                 for actor in host.actors.values():
                     actor.ready()

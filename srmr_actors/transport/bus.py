@@ -108,8 +108,10 @@ class Inbox(Generic[_T]):
         handoff: _Handoff,
         declare: Callable[[Callable[[_T], None]], _Undeclarable],
         on_close: Callable[[Inbox[_T]], None],
+        wake: asyncio.Event | None = None,
     ) -> None:
-        """Internal: ``declare`` registers the thread-safe feed with zenoh and returns the entity."""
+        """Internal: ``declare`` registers the thread-safe feed with zenoh and returns the entity;
+        ``wake`` is set too on each item (for a reader of several inboxes that uses :meth:`pop`)."""
         if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
             raise ValueError(f"maxsize={maxsize!r} is invalid; use an int >= 1")
         self._key_expr = key_expr
@@ -120,6 +122,7 @@ class Inbox(Generic[_T]):
         self._closed = False
         self._overflows = 0
         self._on_close = on_close
+        self._wake = wake
         self._entity = declare(self._from_zenoh)
 
     @property
@@ -152,6 +155,12 @@ class Inbox(Generic[_T]):
             return
         self._items.append(item)
         self._ready.set()
+        if self._wake is not None:
+            self._wake.set()
+
+    def pop(self) -> _T | None:
+        """The next item if one is queued, else None: never waits."""
+        return self._items.popleft() if self._items else None
 
     async def _next(self) -> _T:
         while not self._items:
@@ -454,7 +463,8 @@ class Bus:
         return 0 if self._handoff is None else self._handoff.wakes
 
     def subscribe(
-        self, key_expr: str, maxsize: int = 10000, *, on_thread: Callable[[Received], bool] | None = None
+        self, key_expr: str, maxsize: int = 10000, *, on_thread: Callable[[Received], bool] | None = None,
+        wake: asyncio.Event | None = None,
     ) -> Inbox[Received]:
         """Receive every sample on ``key_expr`` (wildcards allowed) as (key, payload, recv_ns).
 
@@ -462,7 +472,8 @@ class Bus:
         protocol step that needs no waiting (answer a turn) is taken there, without a hand-off to
         the loop, and returns True; anything it returns False for goes to the inbox as usual. It
         must not block, and must guard (with a lock) whatever it shares with the loop. An exception
-        it raises is logged and the sample dropped: zenoh's thread must survive it.
+        it raises is logged and the sample dropped: zenoh's thread must survive it. ``wake``, if
+        given, is set on the loop with each sample queued (one event for a reader of many inboxes).
         """
         session, handoff = self._live_handoff()
 
@@ -481,7 +492,7 @@ class Bus:
 
             return session.declare_subscriber(key_expr, on_network_thread(on_sample))
 
-        inbox: Inbox[Received] = Inbox(key_expr, maxsize, handoff, declare, self._entities.discard)
+        inbox: Inbox[Received] = Inbox(key_expr, maxsize, handoff, declare, self._entities.discard, wake)
         self._entities.add(inbox)
         return inbox
 

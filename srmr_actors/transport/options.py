@@ -41,7 +41,7 @@ class ActorOptions:
     zenoh_config: str = ""
     """The user's own Zenoh config file (JSON5), laid under ours."""
     procs: int = 2
-    """Module processes (module actors are spread over them as asyncio tasks)."""
+    """Module processes (module actors are spread over them; each steps its own in one task)."""
     turn_deadline: float = 2.0
     """Seconds the world waits for an action before the turn becomes a NOP."""
     round_deadline: float = ROUND_DEADLINE_S
