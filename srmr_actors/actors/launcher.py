@@ -76,6 +76,7 @@ def _as_child(part: str, out: str, body: Callable[[], None]) -> None:
         handler = logging.NullHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s: %(message)s"))
     logging.basicConfig(level=logging.WARNING, handlers=[handler], force=True)
+    logging.raiseExceptions = False  # a log line the disk has no room for is lost, not a traceback on stderr
     try:
         body()
     except RunFailed as exc:

@@ -322,8 +322,7 @@ class ModuleHost:
                         actor.deadline = clock() + self.opts.round_deadline
                     except StopIteration:
                         actor.job = actor.until = None
-                    except Exception as exc:
-                        log.exception("module %d failed at the end of episode %d", actor.mid, actor.ep)
+                    except Exception as exc:  # said once, by the process's error line: no traceback
                         self.stop_reason = f"module {actor.mid} failed at the end of episode {actor.ep}: {exc}"
                         self.stopped.set()
                         raise
