@@ -22,7 +22,7 @@ def _plt():
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format="png", bbox_inches="tight")  # a title wider than its panel is not cut
     _plt().close(fig)
     return buf.getvalue()
 
