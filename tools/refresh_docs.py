@@ -2,9 +2,10 @@
 
 Every directory of DATA (default ``data/``) that holds an experiment's ``experiment.json`` gets its
 report rewritten from its stored trials (``report.md``, the tables as CSV, ``trials.csv``,
-``curves.csv``, the figures), as ``srmr experiment NAME --report-only`` would; its figures are then
-copied into DOCS (default ``docs/``) under the same names, where the pages show them. Nothing is
-trained or tested: a run still going is reported as far as it has got.
+``curves.csv``, the figures), as ``srmr experiment NAME --report-only`` would; those of its figures
+the pages show (a file of the same name in DOCS, default ``docs/``) are then copied over them, so a
+figure taken off the pages stays off. Nothing is trained or tested: a run still going is reported
+as far as it has got.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ __all__ = ["refresh_docs"]
 
 
 def refresh_docs(data: str | Path = "data", docs: str | Path = "docs") -> list[Path]:
-    """Rewrite every experiment report under ``data`` and copy its figures to ``docs``; returns the copies."""
+    """Rewrite every experiment report under ``data`` and refresh its figures in ``docs``; returns the copies."""
     data, docs = Path(data), Path(docs)
     if not data.is_dir():
         raise ValueError(f"{data}: no such directory of experiment results")
@@ -31,10 +32,11 @@ def refresh_docs(data: str | Path = "data", docs: str | Path = "docs") -> list[P
         plan = plan_experiment(spec["experiment"], out=out, scale=spec["scale"]["name"], trials=spec["trials"],
                                seed=spec["base"]["seed"], alpha=spec["base"]["alpha"])
         report = write_report(plan)
-        for fig in report.figures:
-            copied.append(Path(shutil.copyfile(out / f"{fig.name}.png", docs / f"{fig.name}.png")))
-        print(f"{out}: {len(plan.done)} of {len(plan.trials)} trials; figures "
-              f"{', '.join(f.name + '.png' for f in report.figures)} -> {docs}/")
+        shown = [f"{fig.name}.png" for fig in report.figures if (docs / f"{fig.name}.png").is_file()]
+        for name in shown:
+            copied.append(Path(shutil.copyfile(out / name, docs / name)))
+        print(f"{out}: {len(plan.done)} of {len(plan.trials)} trials; figures refreshed in {docs}/: "
+              f"{', '.join(shown) or 'none'}")
     return copied
 
 
