@@ -57,6 +57,22 @@ def test_the_learning_curve_is_smoothed_over_a_window_that_grows_with_the_run(tm
     assert legends[-1]["title"] == "curves: trailing mean over 10 episodes"
 
 
+def test_each_band_has_its_curves_colour_when_a_curve_before_it_has_no_band(tmp_path, monkeypatch):
+    from matplotlib.axes import Axes
+    from matplotlib.colors import to_rgb
+
+    axes = []
+    real = Axes.fill_between
+    monkeypatch.setattr(Axes, "fill_between", lambda ax, *a, **kw: axes.append(ax) or real(ax, *a, **kw))
+    rng = np.random.default_rng(0)
+    plot_curves(tmp_path / "c.png", {"one run": rng.random((1, 200)), "three runs": rng.random((3, 200)),
+                                     "two runs": rng.random((2, 200))}, title="t")
+    ax = axes[0]
+    banded = [line for line in ax.get_lines() if line.get_label().startswith(("three", "two"))]
+    assert [to_rgb(line.get_color()) for line in banded] == [to_rgb(band.get_facecolor()[0])
+                                                             for band in ax.collections]
+
+
 def test_the_agreement_plot_is_labelled_by_what_it_shows(monkeypatch):
     ylabels = _recorded(monkeypatch, "set_ylabel")
     conv = Convergence(np.arange(3), np.array([1.0, 0.1, 0.01]), np.array([0.5, 0.05, 0.005]),

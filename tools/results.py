@@ -92,10 +92,10 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
         sm = np.array([smooth(r, w) for r in runs])
         mean = sm.mean(axis=0)
         x = np.arange(1, runs.shape[1] + 1)
-        ax.plot(x, mean, label=f"{label} ({(counts or {}).get(label, f'n={runs.shape[0]}')})", lw=1.4)
-        if runs.shape[0] > 1:
+        line, = ax.plot(x, mean, label=f"{label} ({(counts or {}).get(label, f'n={runs.shape[0]}')})", lw=1.4)
+        if runs.shape[0] > 1:  # the band in its line's colour: bands draw from a colour cycle of their own
             se = sm.std(axis=0, ddof=1) / np.sqrt(runs.shape[0])
-            ax.fill_between(x, mean - se, mean + se, alpha=0.25)
+            ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=0.25, lw=0)
             banded = True
     if reference is not None:
         ax.axhline(reference, color="k", ls="--", lw=1, label=f"reference gait ({reference:.2f})")

@@ -68,10 +68,10 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
             if runs.size == 0:
                 continue
             mean = runs.mean(axis=0)
-            ax.plot(x, mean, lw=1.2, label=f"{label} (n={runs.shape[0]})")
-            if runs.shape[0] > 1:
+            line, = ax.plot(x, mean, lw=1.2, label=f"{label} (n={runs.shape[0]})")
+            if runs.shape[0] > 1:  # the band in its line's colour: bands draw from a colour cycle of their own
                 se = runs.std(axis=0, ddof=1) / np.sqrt(runs.shape[0])
-                ax.fill_between(x, mean - se, mean + se, alpha=0.2)
+                ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=0.2, lw=0)
         for m in panel.marks:
             ax.axvline(m, color="0.6", lw=0.6, ls=":")
         if panel.reference is not None:
