@@ -12,12 +12,21 @@ from pathlib import Path
 import numpy as np
 
 from srmr_actors.config import RunConfig
+from srmr_actors.experiments.figures import mean_with_band
 from srmr_actors.files import write_atomic, write_csv, write_json
 from srmr_actors.provenance import code_version
 from srmr_actors.transport.options import ActorOptions
 
-__all__ = ["write_atomic", "write_json", "write_csv", "write_config", "write_actor_config", "claim_out",
-           "plot_curves", "smooth"]
+__all__ = [
+    "claim_out",
+    "plot_curves",
+    "smooth",
+    "write_actor_config",
+    "write_atomic",
+    "write_config",
+    "write_csv",
+    "write_json",
+]
 
 _RUN_MARKERS = ("config.json", "metrics.csv")
 """Files whose presence says a directory holds a run's results."""
@@ -90,13 +99,8 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
     for label, runs in curves.items():
         runs = np.atleast_2d(np.asarray(runs, dtype=np.float64))
         sm = np.array([smooth(r, w) for r in runs])
-        mean = sm.mean(axis=0)
-        x = np.arange(1, runs.shape[1] + 1)
-        line, = ax.plot(x, mean, label=f"{label} ({(counts or {}).get(label, f'n={runs.shape[0]}')})", lw=1.4)
-        if runs.shape[0] > 1:  # the band in its line's colour: bands draw from a colour cycle of their own
-            se = sm.std(axis=0, ddof=1) / np.sqrt(runs.shape[0])
-            ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=0.25, lw=0)
-            banded = True
+        n = (counts or {}).get(label, f"n={runs.shape[0]}")
+        banded |= mean_with_band(ax, np.arange(1, runs.shape[1] + 1), sm, label=f"{label} ({n})", lw=1.4, alpha=0.25)
     if reference is not None:
         ax.axhline(reference, color="k", ls="--", lw=1, label=f"reference gait ({reference:.2f})")
     smoothing = f"trailing mean over {w} episodes" if w > 1 else "not smoothed"

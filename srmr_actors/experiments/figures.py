@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CurvePanel", "LinePanel", "bars_png", "curves_png", "lines_png"]
+__all__ = ["CurvePanel", "LinePanel", "bars_png", "curves_png", "lines_png", "mean_with_band"]
 
 
 def _plt():
@@ -25,6 +25,18 @@ def _png(fig) -> bytes:
     fig.savefig(buf, format="png", bbox_inches="tight")  # a title wider than its panel is not cut
     _plt().close(fig)
     return buf.getvalue()
+
+
+def mean_with_band(ax, x, runs: np.ndarray, *, label: str, lw: float, alpha: float) -> bool:
+    """Plot the mean of ``runs`` (trials, points) and, for more than one trial, its ± standard-error
+    band in the line's own colour (bands draw from a colour cycle of their own). True if banded."""
+    mean = runs.mean(axis=0)
+    line, = ax.plot(x, mean, lw=lw, label=label)
+    if runs.shape[0] < 2:
+        return False
+    se = runs.std(axis=0, ddof=1) / np.sqrt(runs.shape[0])
+    ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=alpha, lw=0)
+    return True
 
 
 @dataclass(frozen=True)
@@ -67,11 +79,7 @@ def curves_png(panels: Sequence[CurvePanel], *, title: str, ylabel: str = "rewar
             runs = np.atleast_2d(np.asarray(runs, dtype=np.float64))
             if runs.size == 0:
                 continue
-            mean = runs.mean(axis=0)
-            line, = ax.plot(x, mean, lw=1.2, label=f"{label} (n={runs.shape[0]})")
-            if runs.shape[0] > 1:  # the band in its line's colour: bands draw from a colour cycle of their own
-                se = runs.std(axis=0, ddof=1) / np.sqrt(runs.shape[0])
-                ax.fill_between(x, mean - se, mean + se, color=line.get_color(), alpha=0.2, lw=0)
+            mean_with_band(ax, x, runs, label=f"{label} (n={runs.shape[0]})", lw=1.2, alpha=0.2)
         for m in panel.marks:
             ax.axvline(m, color="0.6", lw=0.6, ls=":")
         if panel.reference is not None:
