@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 
 from srmr_actors.config import RunConfig
-from srmr_actors.experiments.figures import mean_with_band
 from srmr_actors.files import write_atomic, write_csv, write_json
 from srmr_actors.provenance import code_version
 from srmr_actors.transport.options import ActorOptions
@@ -92,6 +91,8 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from srmr_actors.experiments.figures import mean_with_band  # with matplotlib: not at every command's start
+
     fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
     longest = max(np.atleast_2d(np.asarray(r)).shape[1] for r in curves.values())
     w = window or smoothing_window(longest)
@@ -100,7 +101,8 @@ def plot_curves(path: str | Path, curves: Mapping[str, np.ndarray], *, title: st
         runs = np.atleast_2d(np.asarray(runs, dtype=np.float64))
         sm = np.array([smooth(r, w) for r in runs])
         n = (counts or {}).get(label, f"n={runs.shape[0]}")
-        banded |= mean_with_band(ax, np.arange(1, runs.shape[1] + 1), sm, label=f"{label} ({n})", lw=1.4, alpha=0.25)
+        x = np.arange(1, runs.shape[1] + 1)
+        banded |= mean_with_band(ax, x, sm, label=f"{label} ({n})", lw=1.4, alpha=0.25)
     if reference is not None:
         ax.axhline(reference, color="k", ls="--", lw=1, label=f"reference gait ({reference:.2f})")
     smoothing = f"trailing mean over {w} episodes" if w > 1 else "not smoothed"
